@@ -1,0 +1,66 @@
+# Defaults shared by every dataset (IG-SLAM official code values, specs/mapping.md 12 and
+# specs/tracking.md 6.9). Dataset files inherit from this one and override what differs.
+data:
+  start_idx: 0
+  stride: 1
+  max_frames: 0
+tracking:
+  update_operator: matcher
+  kf_max: 216
+  warmup: 8
+  frontend_window: 16
+  frontend_radius: 2
+  frontend_nms: 1
+  frontend_thresh: 25.0
+  max_factors: 100
+  max_age: 25
+  beta: 0.75
+  init_iters: 8
+  iters1: 4
+  iters2: 2
+  ba_iters: 2
+  backend_thresh: 25.0
+  backend_radius: 1
+  backend_nms: 5
+  global_every: 10
+  global_iters: 6
+mapping:
+  backend: reference
+  window_size: 5
+  random_views: 2
+  iters_per_level: 8
+  pyramid_scales: [0.64, 0.8, 1.0]
+  theta_base: 128.0
+  point_size: 0.01
+  adaptive_point_size: false
+  covariance_mask: true        # paper; false reproduces the official code (mask never applied)
+  depth_weight: inv_std        # official code 1/sigma; inv_var = the paper's inverse variance
+  densify_every: 150
+  densify_offset: 50
+  densify_grad: 0.0002
+  opacity_prune: 0.1
+  size_prune: 0.1
+  opacity_reset_every: 200000
+  post_processing: true
+  post_process_iters: 2000
+eval:
+  every: 5
+  skip_keyframes: true
+  align: sim3
+run:
+  seed: 43
+hyper:
+  lr_means_init: 9.6e-4        # 1.6e-4 x spatial_lr_scale 6
+  lr_means_final: 9.6e-6       # 1.6e-6 x 6
+  lr_tau: 3000.0
+  lr_colors: 7.05e-4           # f_dc 2.5e-3 in RGB units (x C0)
+  lr_opacities: 0.05
+  lr_scales: 0.006             # 1e-3 x 6
+  lr_quats: 0.001
+  alpha: 0.5
+  ba_lm: 1.0e-4
+  ba_ep: 0.1
+  global_lm: 1.0e-4
+  global_ep: 0.1
+  motion_thresh: 4.0
+  keyframe_thresh: 4.0

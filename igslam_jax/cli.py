@@ -1,0 +1,54 @@
+"""The `igslam` command.
+
+Every sub-command lives in `igslam_jax.commands.<name>` and exposes `add_arguments(parser)` and
+`main(args) -> int`. A `UserError` anywhere prints one line and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from igslam_jax.errors import UserError
+
+# sub-command name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "synth": (
+        "igslam_jax.commands.synth",
+        "write the built-in synthetic scene in a dataset layout",
+    ),
+    "ate": (
+        "igslam_jax.commands.ate",
+        "ATE RMSE (m) between a ground-truth and an estimated trajectory",
+    ),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="igslam",
+        description="JAX-native IG-SLAM: RGB-only dense SLAM with Gaussian splatting.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        importlib.import_module(module).add_arguments(p)
+        p.set_defaults(_module=module)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(importlib.import_module(args._module).main(args) or 0)
+    except UserError as e:
+        print(f"igslam {args.command}: error: {e}", file=sys.stderr)
+        return UserError.exit_code
+    except KeyboardInterrupt:
+        print(f"igslam {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,418 @@
+"""Configuration: frozen dataclasses for static config, a traced `Hyper` pytree for swept knobs.
+
+Static config (shapes, capacities, iteration counts, backend names, dataset geometry) lives in
+frozen, hashable dataclasses that `jit` closes over: changing one recompiles. Everything an
+ablation may sweep lives in `Hyper`, a pytree of float32 scalars: `jax.vmap` over a batch of
+`Hyper` runs many ablations in one compiled program.
+
+YAML files in `configs/` hold one file per dataset or scene. A file may name a parent with
+`inherit_from: other.yaml` (resolved relative to the file, recursively); its keys are merged
+over the parent's. `--set a.b=value` overrides any key after loading. Unknown keys and values of
+the wrong type are `UserError`s naming the key.
+
+Traced vs static (jaxls habit):
+
+| knob | class | why |
+|---|---|---|
+| image sizes, capacities (KF_MAX, E_MAX, G_MAX, K_TILE), windows | static | set shapes |
+| iteration counts, pyramid scales, densify period | static | set loop lengths / schedules |
+| backend, update operator, dataset, switches (mask on/off, loss form) | static | select code |
+| learning rates, decay lr_init/lr_final/tau, loss weight alpha | traced (`Hyper`) | swept by ablations |
+| BA damping lm/ep (local and global), motion/keyframe thresholds | traced (`Hyper`) | swept, no shape effect |
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import yaml
+
+from igslam_jax.errors import UserError
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+if not CONFIG_DIR.is_dir():  # editable/source checkout: configs/ sits at the repository root
+    CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraConfig:
+    """Raw camera and the working (output) geometry, as the DROID-family `cam:` block.
+
+    The loader resizes the raw image to (H_out + 2 H_edge) x (W_out + 2 W_edge), scales the
+    intrinsics per axis, then crops H_edge / W_edge pixels from each side (specs/tracking.md 2.2).
+    """
+
+    H: int = 480  # raw image height (pixels)
+    W: int = 640  # raw image width
+    fx: float = 320.0  # raw intrinsics (pixels)
+    fy: float = 320.0
+    cx: float = 319.5
+    cy: float = 239.5
+    distortion: tuple[float, ...] = ()  # OpenCV (k1, k2, p1, p2[, k3]); empty = none
+    H_out: int = 120  # working resolution (multiple of 8)
+    W_out: int = 160
+    H_edge: int = 0  # crop per side after resize
+    W_edge: int = 0
+    png_depth_scale: float = 5000.0  # depth PNG value / scale = metres
+
+    def intrinsics_out(self) -> tuple[float, float, float, float]:
+        """(fx, fy, cx, cy) at the working resolution after resize and crop."""
+        sx = (self.W_out + 2 * self.W_edge) / self.W
+        sy = (self.H_out + 2 * self.H_edge) / self.H
+        return (
+            self.fx * sx,
+            self.fy * sy,
+            self.cx * sx - self.W_edge,
+            self.cy * sy - self.H_edge,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class SyntheticConfig:
+    """The built-in synthetic room (igslam_jax.data.synthetic)."""
+
+    seed: int = 0  # scene layout, textures and camera path are deterministic from this
+    num_frames: int = 100
+    fps: float = 30.0  # timestamps = index / fps
+
+
+@dataclasses.dataclass(frozen=True)
+class DataConfig:
+    """Which input to read and how to clip it."""
+
+    dataset: str = "synthetic"  # synthetic | tum | replica | scannet | euroc | folder | video
+    path: str = ""  # dataset root (folder with the dataset's own layout)
+    start_idx: int = 0  # first frame of the associated list (EuRoC clipping, specs 1.5)
+    stride: int = 1  # take every stride-th frame
+    max_frames: int = 0  # 0 = all frames
+    frame_rate: float = 32.0  # TUM association thinning (keep frames > 1/frame_rate s apart)
+    max_time_diff: float = 0.08  # TUM association threshold (s)
+    calib: str = ""  # folder/video: calibration file (fx fy cx cy [k1 k2 p1 p2 [k3]])
+    synthetic: SyntheticConfig = SyntheticConfig()
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackingConfig:
+    """DROID-style frontend and backend; values from IG-SLAM's configs (specs/tracking.md 6.9)."""
+
+    update_operator: str = "matcher"  # matcher (weight-free) | droid (converted weights)
+    weights: str = ""  # orbax checkpoint from `igslam convert-weights`
+    kf_max: int = 216  # KF_MAX: keyframe buffer capacity
+    warmup: int = 8  # keyframes before initialisation
+    frontend_window: int = 16  # local BA window (keyframes)
+    frontend_radius: int = 2
+    frontend_nms: int = 1
+    frontend_thresh: float = 25.0  # proximity edge distance threshold
+    max_factors: int = 100  # E_MAX of the frontend graph
+    max_age: int = 25
+    beta: float = 0.75  # frame-distance translation/rotation mix
+    init_iters: int = 8  # GRU steps per init stage
+    iters1: int = 4  # GRU steps per new keyframe
+    iters2: int = 2  # extra steps when the keyframe is kept
+    ba_iters: int = 2  # GN iterations per GRU step
+    backend_thresh: float = 25.0
+    backend_radius: int = 1
+    backend_nms: int = 5
+    global_every: int = 10  # global BA every N new keyframes once #KF > frontend_window
+    global_iters: int = 6
+    global_e_max: int = 1000  # edge capacity of the global-BA graph
+    fix_gauge: int = 1  # poses held fixed (DROID 1; IG-SLAM code 0, held by ep damping)
+    backsub_quirk: bool = False  # reproduce DROID's t0 back-substitution guard bug
+    filler_iters: int = 6  # trajectory filler motion-only steps
+    covariance: bool = True  # compute depth covariance after local BA
+
+
+@dataclasses.dataclass(frozen=True)
+class MappingConfig:
+    """IG-SLAM mapper; values from the official code (specs/mapping.md 12.2, 12.15)."""
+
+    backend: str = "reference"  # reference | pallas
+    g_max: int = 200_000  # G_MAX: Gaussian capacity
+    k_tile: int = 256  # K_TILE: static candidates per 16x16 tile (reference backend)
+    tile: int = 16
+    near: float = 0.01  # near plane (m)
+    window_size: int = 5  # last N keyframes
+    random_views: int = 2  # random older mapped keyframes per iteration (full resolution)
+    iters_per_level: int = 8  # mapping_itr_num, per pyramid level
+    pyramid_scales: tuple[float, ...] = (0.64, 0.8, 1.0)  # coarse to fine
+    theta_base: float = 128.0  # sampling factor; level L uses theta_base / 1.25**(L**2)
+    point_size: float = 0.01  # initial isotropic scale factor p_L = point_size * 1.25**L
+    adaptive_point_size: bool = False  # p_L = min(0.05, p_L * median depth) (TUM, ScanNet)
+    max_depth: float = 100.0  # depth_trunc for initialisation
+    covariance_mask: bool = True  # apply the mask (paper); False = code parity (keeps all)
+    mask_threshold: float = 0.2
+    mask_kernel: int = 32
+    depth_weight: str = "inv_std"  # inv_std (code: 1/sigma) | inv_var (paper) | none
+    rgb_boundary_threshold: float = 0.01
+    densify_every: int = 150
+    densify_offset: int = 50
+    densify_grad: float = 2e-4
+    percent_dense: float = 0.01  # clone/split size boundary = percent_dense * extent
+    extent: float = 6.0  # cameras_extent (MonoGS hard-coded)
+    opacity_prune: float = 0.1
+    size_prune: float = 0.1  # world-size prune: max scale > size_prune * extent
+    opacity_reset_every: int = 200_000
+    post_processing: bool = True
+    post_process_iters: int = 2000  # beta
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """Evaluation protocol (specs/ecosystem.md 2)."""
+
+    every: int = 5  # every 5th frame ...
+    skip_keyframes: bool = True  # ... skipping (mapped) keyframes
+    lpips: bool = True  # compute LPIPS when the [lpips] extra is installed
+    align: str = "sim3"  # ATE alignment: sim3 | se3 | none
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """Run-level settings."""
+
+    seed: int = 43  # PRNG key (official code seeds 43)
+    checkpoint_every: int = 50  # frames between checkpoints (0 = only at the end)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Hyper:
+    """Traced, vmappable knobs (float32 scalars, or a leading batch axis under vmap)."""
+
+    lr_means_init: jax.Array  # 1.6e-4 x spatial_lr_scale 6 = 9.6e-4 (code)
+    lr_means_final: jax.Array  # 1.6e-6 x 6 = 9.6e-6
+    lr_tau: jax.Array  # decay constant tau (global iterations)
+    lr_colors: jax.Array  # RGB colour (f_dc 2.5e-3 x C0 = 7.05e-4)
+    lr_opacities: jax.Array
+    lr_scales: jax.Array  # 1e-3 x 6
+    lr_quats: jax.Array
+    alpha: jax.Array  # colour weight of the mapping loss
+    ba_lm: jax.Array  # local BA damping
+    ba_ep: jax.Array
+    global_lm: jax.Array  # global BA damping
+    global_ep: jax.Array
+    motion_thresh: jax.Array  # motion filter mean flow (1/8-grid pixels)
+    keyframe_thresh: jax.Array  # redundant-keyframe distance
+
+
+HYPER_DEFAULTS: dict[str, float] = {
+    "lr_means_init": 9.6e-4,
+    "lr_means_final": 9.6e-6,
+    "lr_tau": 3000.0,
+    "lr_colors": 7.05e-4,
+    "lr_opacities": 5e-2,
+    "lr_scales": 6e-3,
+    "lr_quats": 1e-3,
+    "alpha": 0.5,
+    "ba_lm": 1e-4,
+    "ba_ep": 0.1,
+    "global_lm": 1e-4,
+    "global_ep": 0.1,
+    "motion_thresh": 4.0,
+    "keyframe_thresh": 4.0,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class HyperConfig:
+    """Static (hashable) record of the Hyper values as read from YAML; `to_hyper()` traces them."""
+
+    lr_means_init: float = HYPER_DEFAULTS["lr_means_init"]
+    lr_means_final: float = HYPER_DEFAULTS["lr_means_final"]
+    lr_tau: float = HYPER_DEFAULTS["lr_tau"]
+    lr_colors: float = HYPER_DEFAULTS["lr_colors"]
+    lr_opacities: float = HYPER_DEFAULTS["lr_opacities"]
+    lr_scales: float = HYPER_DEFAULTS["lr_scales"]
+    lr_quats: float = HYPER_DEFAULTS["lr_quats"]
+    alpha: float = HYPER_DEFAULTS["alpha"]
+    ba_lm: float = HYPER_DEFAULTS["ba_lm"]
+    ba_ep: float = HYPER_DEFAULTS["ba_ep"]
+    global_lm: float = HYPER_DEFAULTS["global_lm"]
+    global_ep: float = HYPER_DEFAULTS["global_ep"]
+    motion_thresh: float = HYPER_DEFAULTS["motion_thresh"]
+    keyframe_thresh: float = HYPER_DEFAULTS["keyframe_thresh"]
+
+    def to_hyper(self, **overrides: float) -> Hyper:
+        values = {**dataclasses.asdict(self), **overrides}
+        return Hyper(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+
+
+@dataclasses.dataclass(frozen=True)
+class SlamConfig:
+    """The whole static configuration."""
+
+    data: DataConfig = DataConfig()
+    camera: CameraConfig = CameraConfig()
+    tracking: TrackingConfig = TrackingConfig()
+    mapping: MappingConfig = MappingConfig()
+    eval: EvalConfig = EvalConfig()
+    run: RunConfig = RunConfig()
+    hyper: HyperConfig = HyperConfig()
+
+
+def stack_hypers(hypers: list[Hyper]) -> Hyper:
+    """Stack Hyper pytrees along a new leading batch axis (for `jax.vmap`)."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *hypers)
+
+
+# ----------------------------------------------------------------------------------------------
+# YAML loading, inheritance, overrides and type checking
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        alt = CONFIG_DIR / path.name
+        if not path.is_absolute() and alt.is_file() and not path.parent.parts:
+            path = alt
+        else:
+            raise UserError(f"{path}: config file not found")
+    path = path.resolve()
+    if path in seen:
+        raise UserError(f"{path}: inherit_from cycle")
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark is not None else ""
+        raise UserError(f"{path}{line}: invalid YAML ({getattr(e, 'problem', e)})") from None
+    if not isinstance(doc, dict):
+        raise UserError(f"{path}: a config file must hold a mapping of sections")
+    parent = doc.pop("inherit_from", None)
+    if parent is None:
+        return doc
+    parent_path = Path(parent)
+    if not parent_path.is_absolute():
+        parent_path = path.parent / parent_path
+    return _merge(_read_yaml(parent_path, seen + (path,)), doc)
+
+
+def _coerce(value: Any, tp: Any, key: str) -> Any:
+    """Check/convert a YAML value to the annotated type, or raise a UserError naming `key`."""
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise UserError(f"config key '{key}': expected a mapping, got {value!r}")
+        return _build(tp, value, key)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise UserError(f"config key '{key}': expected a list, got {value!r}")
+        (elem, _) = typing.get_args(tp)
+        return tuple(_coerce(v, elem, f"{key}[{i}]") for i, v in enumerate(value))
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _coerce(value, args[0], key)
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise UserError(f"config key '{key}': expected true/false, got {value!r}")
+    if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        raise UserError(f"config key '{key}': expected an integer, got {value!r}")
+    if tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        raise UserError(f"config key '{key}': expected a number, got {value!r}")
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        raise UserError(f"config key '{key}': expected a string, got {value!r}")
+    raise TypeError(f"unsupported config type {tp} for {key}")
+
+
+def _build(cls: type, values: dict, prefix: str = "") -> Any:
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for k, v in values.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if k not in names:
+            raise UserError(f"unknown config key '{key}'")
+        kwargs[k] = _coerce(v, hints[k], key)
+    return cls(**kwargs)
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """Parse one ``a.b=value`` override; the value is read as YAML (numbers, lists, booleans)."""
+    if "=" not in item:
+        raise UserError(f"--set '{item}': expected key=value")
+    key, raw = item.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise UserError(f"--set '{item}': empty key")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    return key.split("."), value
+
+
+def apply_overrides(doc: dict, overrides: list[str]) -> dict:
+    """Apply ``a.b=value`` overrides to a config mapping (returns a new mapping)."""
+    doc = _merge({}, doc)
+    for item in overrides:
+        parts, value = parse_override(item)
+        node = doc
+        for p in parts[:-1]:
+            child = node.get(p)
+            if not isinstance(child, dict):
+                child = {}
+                node[p] = child
+            node = child
+        node[parts[-1]] = value
+    return doc
+
+
+def config_from_dict(doc: dict) -> SlamConfig:
+    """Build a typed `SlamConfig` from a (merged) mapping, validating every key."""
+    return _build(SlamConfig, doc)
+
+
+def load_config(
+    path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()
+) -> SlamConfig:
+    """Load a YAML config (with `inherit_from`) and apply ``a.b=value`` overrides.
+
+    With no path, the built-in synthetic scene's config (`configs/synthetic.yaml`) is used.
+    """
+    doc = _read_yaml(Path(path) if path is not None else CONFIG_DIR / "synthetic.yaml")
+    return config_from_dict(apply_overrides(doc, list(overrides)))
+
+
+def config_to_dict(cfg: Any) -> dict:
+    """Plain-python (YAML/JSON-serialisable) form of a config dataclass."""
+
+    def conv(x: Any) -> Any:
+        if dataclasses.is_dataclass(x):
+            return {f.name: conv(getattr(x, f.name)) for f in dataclasses.fields(x)}
+        if isinstance(x, tuple):
+            return [conv(v) for v in x]
+        return x
+
+    return conv(cfg)

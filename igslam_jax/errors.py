@@ -1,0 +1,19 @@
+"""User-facing errors.
+
+Anything the user can cause (a missing file, a malformed line, a wrong image size, a bad config
+key, NaN depth in an input) raises `UserError` with one line naming the file/line or key. The CLI
+prints that line and exits with code 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+
+class UserError(Exception):
+    """An error caused by user input; its message is one line naming the file, line or key."""
+
+    exit_code = 2
+
+
+def where(path: object, line: int | None = None) -> str:
+    """Format a location prefix ``path:line`` for error messages (line is 1-based)."""
+    return f"{path}:{line}" if line is not None else f"{path}"
