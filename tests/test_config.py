@@ -1,0 +1,127 @@
+"""Config loading: inheritance, overrides, type checking, Hyper under vmap."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+from igslam_jax.config import (
+    CONFIG_DIR,
+    Hyper,
+    SlamConfig,
+    config_to_dict,
+    config_from_dict,
+    load_config,
+    stack_hypers,
+)
+from igslam_jax.errors import UserError
+
+DATASETS = ["base", "synthetic", "replica", "tum", "scannet", "euroc"]
+
+
+@pytest.mark.parametrize("name", DATASETS)
+def test_every_shipped_config_loads(name):
+    cfg = load_config(CONFIG_DIR / f"{name}.yaml")
+    assert isinstance(cfg, SlamConfig)
+    assert cfg.camera.H_out % 8 == 0 and cfg.camera.W_out % 8 == 0
+
+
+def test_replica_intrinsics_at_working_resolution():
+    # specs/mapping.md 12.2: Replica fx 320, fy 282.35, cx 319.73, cy 159.76 at 640x320
+    fx, fy, cx, cy = load_config(CONFIG_DIR / "replica.yaml").camera.intrinsics_out()
+    assert (round(fx, 2), round(fy, 2), round(cx, 2), round(cy, 2)) == (
+        320.0,
+        282.35,
+        319.73,
+        159.76,
+    )
+
+
+def test_scannet_crop_and_dataset_values():
+    cfg = load_config(CONFIG_DIR / "scannet.yaml")
+    fx, fy, cx, cy = cfg.camera.intrinsics_out()
+    # resize 640x480 -> 352x256, then crop 16 / 8 pixels per side
+    assert fx == pytest.approx(577.590698 * 352 / 640)
+    assert cx == pytest.approx(318.905426 * 352 / 640 - 16)
+    assert cy == pytest.approx(242.683609 * 256 / 480 - 8)
+    assert (cfg.mapping.window_size, cfg.mapping.iters_per_level) == (5, 5)
+
+
+def test_inheritance_chain(tmp_path):
+    (tmp_path / "parent.yaml").write_text("inherit_from: tum.yaml\nmapping:\n  window_size: 7\n")
+    (tmp_path / "child.yaml").write_text("inherit_from: parent.yaml\ndata:\n  start_idx: 3\n")
+    # parent lives next to child; tum.yaml is found in the shipped config folder
+    (tmp_path / "tum.yaml").write_text((CONFIG_DIR / "tum.yaml").read_text())
+    (tmp_path / "base.yaml").write_text((CONFIG_DIR / "base.yaml").read_text())
+    cfg = load_config(tmp_path / "child.yaml")
+    assert cfg.mapping.window_size == 7  # from parent
+    assert cfg.data.start_idx == 3  # from child
+    assert cfg.mapping.iters_per_level == 4  # from tum.yaml
+    assert cfg.tracking.warmup == 8  # from base.yaml
+
+
+def test_set_overrides_any_key():
+    cfg = load_config(
+        None, ["camera.fx=100.5", "mapping.pyramid_scales=[0.5, 1.0]", "hyper.alpha=0.25"]
+    )
+    assert cfg.camera.fx == 100.5
+    assert cfg.mapping.pyramid_scales == (0.5, 1.0)
+    assert float(cfg.hyper.to_hyper().alpha) == 0.25
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("mapping.nonexistent=1", "mapping.nonexistent"),
+        ("nosection.x=1", "nosection"),
+        ("mapping.window_size=abc", "mapping.window_size"),
+        ("mapping.covariance_mask=3", "mapping.covariance_mask"),
+        ("camera.fx=[1,2]", "camera.fx"),
+        ("mapping=5", "mapping"),
+    ],
+)
+def test_bad_keys_and_types_name_the_key(override, key):
+    with pytest.raises(UserError, match=key.replace(".", r"\.")):
+        load_config(None, [override])
+
+
+def test_unknown_key_in_file_is_named(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("inherit_from: synthetic.yaml\ntracking:\n  warmpu: 3\n")
+    (tmp_path / "synthetic.yaml").write_text((CONFIG_DIR / "synthetic.yaml").read_text())
+    (tmp_path / "base.yaml").write_text((CONFIG_DIR / "base.yaml").read_text())
+    with pytest.raises(UserError, match=r"tracking\.warmpu"):
+        load_config(p)
+
+
+def test_missing_file_and_bad_yaml(tmp_path):
+    with pytest.raises(UserError, match="not found"):
+        load_config(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("mapping: [1, 2\n")
+    with pytest.raises(UserError, match="bad.yaml"):
+        load_config(bad)
+
+
+def test_config_round_trips_through_dict():
+    cfg = load_config(CONFIG_DIR / "euroc.yaml")
+    assert config_from_dict(config_to_dict(cfg)) == cfg
+    hash(cfg)  # static config must be hashable (closed over by jit)
+
+
+def test_hyper_is_a_vmappable_pytree():
+    hc = load_config(None).hyper
+    hypers = [hc.to_hyper(lr_means_init=v) for v in (1e-4, 2e-4, 3e-4)]
+    batch = stack_hypers(hypers)
+    assert batch.lr_means_init.shape == (3,)
+
+    def f(h: Hyper):
+        return jnp.log(h.lr_means_init) * h.alpha
+
+    out = jax.jit(jax.vmap(f))(batch)
+    expect = jnp.stack([f(h) for h in hypers])
+    assert jnp.allclose(out, expect)
+    assert {f.name for f in dataclasses.fields(Hyper)} == set(dataclasses.asdict(hc))
