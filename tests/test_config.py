@@ -12,8 +12,8 @@ from igslam_jax.config import (
     CONFIG_DIR,
     Hyper,
     SlamConfig,
-    config_to_dict,
     config_from_dict,
+    config_to_dict,
     load_config,
     stack_hypers,
 )
