@@ -1,0 +1,38 @@
+"""`open_dataset(cfg)`: the reader named by `cfg.data.dataset`."""
+
+from __future__ import annotations
+
+import importlib
+
+from igslam_jax.config import SlamConfig
+from igslam_jax.data.frame import Dataset
+from igslam_jax.errors import UserError
+
+# data.dataset -> (module, class); imported on use so a reader's dependencies load only when needed
+READERS: dict[str, tuple[str, str]] = {
+    "synthetic": ("igslam_jax.data.synthetic", "SyntheticDataset"),
+    "tum": ("igslam_jax.data.tum", "TumDataset"),
+    "replica": ("igslam_jax.data.replica", "ReplicaDataset"),
+    "scannet": ("igslam_jax.data.scannet", "ScanNetDataset"),
+    "euroc": ("igslam_jax.data.euroc", "EurocDataset"),
+    "folder": ("igslam_jax.data.folder", "FolderDataset"),
+    "video": ("igslam_jax.data.video", "VideoDataset"),
+}
+
+
+def open_dataset(cfg: SlamConfig) -> Dataset:
+    """Open the dataset `cfg.data.dataset` at `cfg.data.path` (images load lazily).
+
+    Raises:
+        UserError: unknown dataset name (naming `data.dataset`), empty `data.path` for a
+            reader that needs one, or any input error of the reader (naming the file).
+    """
+    name = cfg.data.dataset
+    if name not in READERS:
+        raise UserError(
+            f"config key 'data.dataset': unknown dataset {name!r} (one of {', '.join(READERS)})"
+        )
+    if name != "synthetic" and not cfg.data.path:
+        raise UserError(f"config key 'data.path': empty; give the {name} dataset path (--data)")
+    module, cls = READERS[name]
+    return getattr(importlib.import_module(module), cls)(cfg)
