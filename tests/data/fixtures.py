@@ -23,6 +23,20 @@ EUROC_HEADER_GT = (
 )
 
 
+# JPEG (quality 95, OpenCV's default 4:2:0 chroma subsampling, as the real datasets) of
+# `smooth_rgb` content, then a 2x bilinear downscale: measured max error 11.3/255 and mean
+# error 1.7/255 per channel on 32x64 images. The tolerances leave room above those.
+JPEG_MAX_ERR = 16 / 255
+JPEG_MEAN_ERR = 3 / 255
+
+
+def assert_jpeg_close(image: onp.ndarray, ref: onp.ndarray) -> None:
+    """Compare a decoded-JPEG working image (H, W, 3) in [0, 1] with its lossless reference."""
+    err = onp.abs(image.astype(onp.float64) - ref)
+    assert err.max() <= JPEG_MAX_ERR, err.max() * 255
+    assert err.mean() <= JPEG_MEAN_ERR, err.mean() * 255
+
+
 # ----------------------------------------------------------------------------------------------
 # content generators
 
