@@ -1,0 +1,59 @@
+"""Covariance mask: which pixels may seed Gaussians (specs/mapping.md 1.3, 12.6).
+
+The construction is the official code's (utils/mask_utils.py):
+
+1. sigma~ = (Sigma - min) / (max - min) over the image (a constant map gives all zeros).
+2. High = maxfilter_k(sigma~) > threshold: a k x k maximum filter with scipy's 'mirror' boundary
+   and origin 0 (for even k the window of pixel i is [i - k/2, i + k/2 - 1]).
+3. Maj(x) = [box sum of x over (2r+1)^2 pixels > k^2 / 2], r = (k - 1) // 2 (31 x 31 and 512 for
+   k = 32), the box truncated at the border (zero outside).
+4. Valid = Maj(1 - Maj(High)); the outermost border therefore ends up invalid.
+
+The official code builds this mask but never applies it (its selection keeps every pixel); with
+`cfg.mapping.covariance_mask` False we reproduce that effective keep-all, with True (paper,
+default) the mask really removes pixels.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+
+def _max_filter(x: jax.Array, k: int) -> jax.Array:
+    """k x k maximum filter, scipy mode='mirror', origin 0.  x: (H, W)."""
+    lo, hi = k // 2, k - 1 - k // 2
+    xp = jnp.pad(x, ((lo, hi), (lo, hi)), mode="reflect")
+    return lax.reduce_window(xp, -jnp.inf, lax.max, (k, k), (1, 1), "VALID")
+
+
+def _majority(x: jax.Array, k: int) -> jax.Array:
+    """[truncated box sum over (2r+1)^2 > k^2/2], r = (k-1)//2.  x: (H, W) {0,1} float."""
+    r = (k - 1) // 2
+    s = lax.reduce_window(x, 0.0, lax.add, (2 * r + 1, 2 * r + 1), (1, 1), ((r, r), (r, r)))
+    return (s > k * k / 2).astype(x.dtype)
+
+
+def covariance_mask(
+    variance: jax.Array, *, threshold: float = 0.2, kernel: int = 32, enabled: bool = True
+) -> jax.Array:
+    """Pixels whose depth may seed Gaussians.
+
+    Args:
+      variance: (H, W) depth variance Sigma_d at the level's resolution (finite).
+      threshold: on the normalised, max-filtered variance (`cfg.mapping.mask_threshold`).
+      kernel: filter size k (`cfg.mapping.mask_kernel`).
+      enabled: False returns all-True (the official code's effective behaviour).
+
+    Returns:
+      (H, W) bool, True = keep.
+    """
+    if not enabled:
+        return jnp.ones(variance.shape, bool)
+    v = variance.astype(jnp.float32)
+    lo, hi = jnp.min(v), jnp.max(v)
+    span = hi - lo
+    norm = jnp.where(span > 0, (v - lo) / jnp.where(span > 0, span, 1.0), 0.0)
+    high = (_max_filter(norm, kernel) > threshold).astype(jnp.float32)
+    return _majority(1.0 - _majority(high, kernel), kernel) > 0.5
