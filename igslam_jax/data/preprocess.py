@@ -276,7 +276,11 @@ class ImageSequence:
         self._colors = [colors[i] for i in keep]
         self._depths = [depths[i] for i in keep] if depths is not None else None
         self._timestamps = onp.asarray(timestamps, onp.float64)[keep]
-        self._gt = None if gt_poses is None else onp.asarray(gt_poses, onp.float64)[keep]
+        self._gt = None
+        if gt_poses is not None:
+            gt = onp.array(gt_poses, onp.float64)[keep]
+            gt[~onp.isfinite(gt).all(axis=(1, 2))] = onp.nan  # one marker for invalid poses
+            self._gt = gt
         self._color_hw = color_hw
         self._remap = remap
         self._intrinsics = onp.asarray(self.camera.intrinsics_out(), onp.float64)
