@@ -59,14 +59,17 @@ EUROC_T_BS = onp.array(  # cam0 -> body (IMU)
 
 @functools.lru_cache(maxsize=4)
 def euroc_rectify_maps(width: int = 752, height: int = 480) -> tuple[onp.ndarray, onp.ndarray]:
-    """Left-camera rectification maps (computed once per size; treat as read-only).
+    """Left-camera rectification maps (computed once per size, returned read-only).
 
     Returns:
         map_x, map_y: (height, width) float32 raw-image coordinates sampled per rectified pixel.
     """
-    return cv2.initUndistortRectifyMap(
+    maps = cv2.initUndistortRectifyMap(
         EUROC_K, EUROC_DIST, EUROC_R_RECT, EUROC_K_RECT, (width, height), cv2.CV_32FC1
     )
+    for m in maps:
+        m.flags.writeable = False  # shared by every caller through the cache
+    return maps
 
 
 def _natural_key(path: Path) -> list:
