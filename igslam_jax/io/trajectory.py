@@ -56,55 +56,21 @@ def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
         (..., 4) quaternions (x, y, z, w).
     """
     R = np.asarray(R, dtype=np.float64)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    # Four candidates, each numerically safe when its leading component is the largest.
-    cand = np.stack(
-        [
-            np.stack(
-                [
-                    1 + m00 - m11 - m22,
-                    R[..., 0, 1] + R[..., 1, 0],
-                    R[..., 0, 2] + R[..., 2, 0],
-                    R[..., 2, 1] - R[..., 1, 2],
-                ],
-                axis=-1,
-            ),
-            np.stack(
-                [
-                    R[..., 0, 1] + R[..., 1, 0],
-                    1 - m00 + m11 - m22,
-                    R[..., 1, 2] + R[..., 2, 1],
-                    R[..., 0, 2] - R[..., 2, 0],
-                ],
-                axis=-1,
-            ),
-            np.stack(
-                [
-                    R[..., 0, 2] + R[..., 2, 0],
-                    R[..., 1, 2] + R[..., 2, 1],
-                    1 - m00 - m11 + m22,
-                    R[..., 1, 0] - R[..., 0, 1],
-                ],
-                axis=-1,
-            ),
-            np.stack(
-                [
-                    R[..., 2, 1] - R[..., 1, 2],
-                    R[..., 0, 2] - R[..., 2, 0],
-                    R[..., 1, 0] - R[..., 0, 1],
-                    1 + m00 + m11 + m22,
-                ],
-                axis=-1,
-            ),
-        ],
-        axis=-2,
-    )  # (..., 4 candidates, 4)
-    lead = np.stack(
-        [1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22, 1 + m00 + m11 + m22],
-        axis=-1,
-    )
-    best = np.argmax(lead, axis=-1)
-    q = np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
+
+    def m(i, j):
+        return R[..., i, j]
+
+    tr = m(0, 0) + m(1, 1) + m(2, 2)
+    # Row i of K is 4 q_i (x, y, z, w); the row with the largest diagonal entry is well conditioned.
+    rows = [
+        [1 + 2 * m(0, 0) - tr, m(0, 1) + m(1, 0), m(0, 2) + m(2, 0), m(2, 1) - m(1, 2)],
+        [m(0, 1) + m(1, 0), 1 + 2 * m(1, 1) - tr, m(1, 2) + m(2, 1), m(0, 2) - m(2, 0)],
+        [m(0, 2) + m(2, 0), m(1, 2) + m(2, 1), 1 + 2 * m(2, 2) - tr, m(1, 0) - m(0, 1)],
+        [m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1), 1 + tr],
+    ]
+    K = np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)  # (..., 4, 4)
+    best = np.argmax(np.diagonal(K, axis1=-2, axis2=-1), axis=-1)
+    q = np.take_along_axis(K, best[..., None, None], axis=-2)[..., 0, :]
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., 3:4] < 0, -q, q)
 
