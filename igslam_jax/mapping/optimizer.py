@@ -42,8 +42,10 @@ def with_params(g: GaussianBuffer, params: dict[str, jax.Array]) -> GaussianBuff
 
 
 def adam_init(g: GaussianBuffer) -> AdamState:
-    zeros = {k: jnp.zeros_like(v) for k, v in params_of(g).items()}
-    return AdamState(mu=zeros, nu=dict(zeros), count=jnp.zeros((g.capacity,), jnp.int32))
+    def zeros():
+        return {k: jnp.zeros_like(v) for k, v in params_of(g).items()}
+
+    return AdamState(mu=zeros(), nu=zeros(), count=jnp.zeros((g.capacity,), jnp.int32))
 
 
 def _bcast(mask: jax.Array, x: jax.Array) -> jax.Array:

@@ -1,0 +1,408 @@
+"""The IG-SLAM mapper: one mapping cycle per new keyframe (specs/mapping.md 12.4-12.10).
+
+A cycle for keyframe slot `kf` (compiled once, reused for every keyframe):
+
+1. Push `kf` into the FIFO window (the oldest entry drops out) and mark it mapped.
+2. For each pyramid scale, coarse to fine (0.64 -> 0.8 -> 1.0):
+   a. insert Gaussians from `kf` at that level (covariance mask, theta_L, 3-NN scale), reset the
+      optimiser moments of the written slots and the densification statistics (MonoGS postfix);
+   b. `iters_per_level` iterations on the global counter: render every valid window keyframe at
+      the level's resolution and up to `random_views` random mapped keyframes outside the window
+      at full resolution, sum their losses, backpropagate; accumulate the densification
+      statistic (per view, |dL/dmeans2d| in NDC units where visible); when counter mod
+      densify_every == densify_offset densify (clone/split) + prune (opacity, world size) and
+      skip the Adam step (the official code's rebuilt tensors have no gradients), otherwise one
+      Adam step with the position lr of the previous counter value; when counter mod
+      opacity_reset_every == 0 reset the opacity of Gaussians seen in none of the views to 0.4.
+3. Occlusion prune pass (one more counter tick): render the window at full resolution; if the
+   window is full, remove Gaussians created from a window keyframe (kf_id >= the oldest window
+   slot) that no window keyframe touches.
+
+Keyframes live in a fixed-capacity `KeyframeData` (KF_MAX slots with a valid mask); slots must be
+filled in time order (kf_id comparisons use slot order). The first cycles run with a window that
+is not yet full (its invalid entries are skipped); there is no separate bootstrap cycle.
+Departures from the official code (documented choices): per-slot Adam step counts
+(optimizer.py); the occlusion pass does not leak gradients into the next iteration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from igslam_jax.config import Hyper, MappingConfig
+from igslam_jax.mapping import gaussians as gs
+from igslam_jax.mapping.init import gaussians_from_depth, level_number, sampling_factor
+from igslam_jax.mapping.losses import mapping_loss
+from igslam_jax.mapping.mask import covariance_mask
+from igslam_jax.mapping.optimizer import (
+    AdamState,
+    adam_init,
+    adam_reset,
+    adam_step,
+    params_of,
+    with_params,
+)
+from igslam_jax.mapping.pyramid import level_size, resize_bilinear
+from igslam_jax.mapping.render import render
+from igslam_jax.mapping.schedule import group_lrs
+
+RESET_OPACITY = 0.4
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class KeyframeData:
+    """Mapping inputs per keyframe slot (full working resolution H x W)."""
+
+    images: jax.Array  # (KF_MAX, H, W, 3) float32 RGB in [0, 1]
+    depths: jax.Array  # (KF_MAX, H, W) depth (m); NaN / inf / <= 0 = missing
+    variances: jax.Array  # (KF_MAX, H, W) depth variance Sigma_d
+    viewmats: jax.Array  # (KF_MAX, 4, 4) world -> camera
+    intrinsics: jax.Array  # (4,) fx fy cx cy at H x W
+    valid: jax.Array  # (KF_MAX,) bool
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.depths.shape[1], self.depths.shape[2]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class MapperState:
+    """Everything the mapper carries between cycles."""
+
+    gaussians: gs.GaussianBuffer  # capacity G_MAX
+    opt: AdamState
+    step: jax.Array  # () int32 global iteration counter
+    window: jax.Array  # (N_WIN,) int32 keyframe slots, oldest first
+    window_valid: jax.Array  # (N_WIN,) bool
+    mapped: jax.Array  # (KF_MAX,) bool keyframes that have been mapped
+    grad_accum: jax.Array  # (G_MAX,) summed per-view NDC viewspace-gradient norms
+    denom: jax.Array  # (G_MAX,) views in which each Gaussian was visible
+    key: jax.Array  # PRNG key
+    overflow_insert: jax.Array  # () int32 candidates dropped for lack of free slots (cumulative)
+    overflow_densify: jax.Array  # () int32 clones/children dropped (cumulative)
+    overflow_tile: jax.Array  # () int32 max tile overflow of any render so far
+
+
+def init_mapper(cfg: MappingConfig, kf_max: int, key: jax.Array) -> MapperState:
+    """An empty map with capacity `cfg.g_max` for `kf_max` keyframe slots."""
+    g = gs.empty_gaussians(cfg.g_max)
+
+    def zero():
+        return jnp.zeros((), jnp.int32)
+
+    return MapperState(
+        gaussians=g,
+        opt=adam_init(g),
+        step=zero(),
+        window=jnp.zeros((cfg.window_size,), jnp.int32),
+        window_valid=jnp.zeros((cfg.window_size,), bool),
+        mapped=jnp.zeros((kf_max,), bool),
+        grad_accum=jnp.zeros((cfg.g_max,), jnp.float32),
+        denom=jnp.zeros((cfg.g_max,), jnp.float32),
+        key=key,
+        overflow_insert=zero(),
+        overflow_densify=zero(),
+        overflow_tile=zero(),
+    )
+
+
+def _sanitize(depth: jax.Array, var: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Missing depth -> 0 (masked downstream); non-finite variance -> the largest finite one."""
+    ok = jnp.isfinite(depth) & (depth > 0)
+    vfin = jnp.isfinite(var)
+    vmax = jnp.max(jnp.where(vfin, var, -jnp.inf))
+    var = jnp.where(vfin, var, jnp.where(jnp.isfinite(vmax), vmax, 1.0))
+    return jnp.where(ok, depth, 0.0), var
+
+
+def views_at(kfs: KeyframeData, idx: jax.Array, height: int, width: int):
+    """Images, depths, variances (V, h, w[, 3]) of keyframe slots `idx` (V,) at (h, w)."""
+
+    def one(i):
+        d, v = _sanitize(kfs.depths[i], kfs.variances[i])
+        return (
+            resize_bilinear(kfs.images[i], height, width),
+            resize_bilinear(d, height, width),
+            resize_bilinear(v, height, width),
+        )
+
+    return jax.vmap(one)(idx)
+
+
+def _render_kw(cfg: MappingConfig, height: int, width: int) -> dict:
+    return dict(
+        width=width,
+        height=height,
+        near=cfg.near,
+        k_tile=cfg.k_tile,
+        tile=cfg.tile,
+        backend=cfg.backend,
+    )
+
+
+def views_loss(
+    params: dict,
+    offsets: jax.Array,
+    g: gs.GaussianBuffer,
+    views: tuple,
+    intrinsics: jax.Array,
+    hyper: Hyper,
+    cfg: MappingConfig,
+    height: int,
+    width: int,
+):
+    """Summed mapping loss of V views; invalid views are skipped (lax.cond).
+
+    Args:
+      params: trainable fields (see optimizer.params_of).
+      offsets: (V, G_MAX, 2) zeros, differentiated for dLoss/dmeans2d per view.
+      views: (viewmats (V, 4, 4), images (V, h, w, 3), depths (V, h, w), variances (V, h, w),
+        ok (V,) bool).
+      intrinsics: (4,) at (height, width).
+
+    Returns:
+      (loss (), (radii (V, G_MAX) int32, overflow () int32 max over views)).
+    """
+    gg = with_params(g, params)
+    kw = _render_kw(cfg, height, width)
+    n = g.capacity
+
+    def one(total, x):
+        vm, img, dep, var, ok, off = x
+
+        def draw(_):
+            out = render(gg, vm, intrinsics, means2d_offset=off, **kw)
+            loss = mapping_loss(
+                out.colors,
+                out.depths,
+                img,
+                dep,
+                var,
+                hyper.alpha,
+                depth_weight=cfg.depth_weight,
+                rgb_threshold=cfg.rgb_boundary_threshold,
+            )
+            return loss, out.radii, out.overflow
+
+        def skip(_):
+            return jnp.zeros((), jnp.float32), jnp.zeros((n,), jnp.int32), jnp.zeros((), jnp.int32)
+
+        loss, radii, ov = lax.cond(ok, draw, skip, None)
+        return total + loss, (radii, ov)
+
+    total, (radii, ov) = lax.scan(one, jnp.zeros((), jnp.float32), (*views, offsets))
+    return total, (radii, jnp.max(ov))
+
+
+def _densify_and_prune(state: MapperState, cfg: MappingConfig, key: jax.Array) -> MapperState:
+    g = state.gaussians
+    grads = jnp.where(state.denom > 0, state.grad_accum / jnp.maximum(state.denom, 1.0), 0.0)
+    high = g.valid & (grads >= cfg.densify_grad)
+    big = jnp.max(jnp.exp(g.log_scales), axis=-1) > cfg.percent_dense * cfg.extent
+    g, written, ov = gs.densify(g, high & ~big, high & big, key)
+    opacity = jax.nn.sigmoid(g.logit_opacities)
+    too_big = jnp.max(jnp.exp(g.log_scales), axis=-1) > cfg.size_prune * cfg.extent
+    remove = g.valid & ((opacity < cfg.opacity_prune) | too_big)
+    g = gs.prune(g, remove)
+    zeros = jnp.zeros_like(state.grad_accum)
+    return dataclasses.replace(
+        state,
+        gaussians=g,
+        opt=adam_reset(state.opt, written | remove),
+        grad_accum=zeros,
+        denom=zeros,
+        overflow_densify=state.overflow_densify + ov,
+    )
+
+
+def _iteration(
+    state: MapperState,
+    kfs: KeyframeData,
+    win_views: tuple,
+    hyper: Hyper,
+    cfg: MappingConfig,
+    height: int,
+    width: int,
+) -> MapperState:
+    """One mapping iteration at the level of `win_views` (window views at (height, width))."""
+    step = state.step + 1
+    key, k_rand, k_split = jax.random.split(state.key, 3)
+    g = state.gaussians
+    full_h, full_w = kfs.shape
+    scale = width / full_w
+    n_win = state.window.shape[0]
+
+    # random views: up to R distinct mapped keyframes outside the window, full resolution
+    in_win = jnp.zeros_like(state.mapped).at[state.window].max(state.window_valid)
+    pool = state.mapped & ~in_win & kfs.valid
+    r = cfg.random_views
+    score = jnp.where(pool, jax.random.uniform(k_rand, pool.shape), -1.0)
+    ridx = lax.top_k(score, r)[1] if r > 0 else jnp.zeros((0,), jnp.int32)
+    rok = pool[ridx]
+    rimg, rdep, rvar = views_at(kfs, ridx, full_h, full_w)
+    rviews = (kfs.viewmats[ridx], rimg, rdep, rvar, rok)
+
+    def total_loss(params, off_w, off_r):
+        lw, (radii_w, ov_w) = views_loss(
+            params, off_w, g, win_views, kfs.intrinsics * scale, hyper, cfg, height, width
+        )
+        if r == 0:
+            return lw, (radii_w, jnp.zeros((0, g.capacity), jnp.int32), ov_w)
+        lr_, (radii_r, ov_r) = views_loss(
+            params, off_r, g, rviews, kfs.intrinsics, hyper, cfg, full_h, full_w
+        )
+        return lw + lr_, (radii_w, radii_r, jnp.maximum(ov_w, ov_r))
+
+    params = params_of(g)
+    off_w = jnp.zeros((n_win, g.capacity, 2), jnp.float32)
+    off_r = jnp.zeros((r, g.capacity, 2), jnp.float32)
+    (_, (radii_w, radii_r, ov)), (gp, gw, gr) = jax.value_and_grad(
+        total_loss, argnums=(0, 1, 2), has_aux=True
+    )(params, off_w, off_r)
+
+    # densification statistic: per-view norm of the NDC-scaled viewspace gradient
+    def stat(grad2d, radii, ok, h, w):
+        ndc = grad2d * jnp.array([w / 2.0, h / 2.0])
+        vis = (radii > 0) & ok[:, None]
+        return jnp.sum(jnp.where(vis, jnp.linalg.norm(ndc, axis=-1), 0.0), 0), jnp.sum(vis, 0)
+
+    aw, dw = stat(gw, radii_w, win_views[4], height, width)
+    ar, dr = stat(gr, radii_r, rok, full_h, full_w)
+    seen = jnp.any(radii_w > 0, 0) | jnp.any(radii_r > 0, 0)
+    state = dataclasses.replace(
+        state,
+        step=step,
+        key=key,
+        grad_accum=state.grad_accum + aw + ar,
+        denom=state.denom + dw + dr,
+        overflow_tile=jnp.maximum(state.overflow_tile, ov),
+    )
+
+    def do_densify(s):
+        return _densify_and_prune(s, cfg, k_split)
+
+    def do_step(s):
+        new_g, opt = adam_step(s.gaussians, gp, s.opt, group_lrs(step - 1, hyper))
+        reset = (step % cfg.opacity_reset_every) == 0
+        logit = jnp.where(
+            reset & ~seen & new_g.valid,
+            jnp.log(RESET_OPACITY / (1 - RESET_OPACITY)),
+            jnp.where(reset, s.gaussians.logit_opacities, new_g.logit_opacities),
+        )
+        opt_mu = dict(opt.mu, logit_opacities=jnp.where(reset, 0.0, opt.mu["logit_opacities"]))
+        opt_nu = dict(opt.nu, logit_opacities=jnp.where(reset, 0.0, opt.nu["logit_opacities"]))
+        return dataclasses.replace(
+            s,
+            gaussians=dataclasses.replace(new_g, logit_opacities=logit),
+            opt=AdamState(mu=opt_mu, nu=opt_nu, count=opt.count),
+        )
+
+    is_densify = (step % cfg.densify_every) == cfg.densify_offset
+    return lax.cond(is_densify, do_densify, do_step, state)
+
+
+def _insert_level(
+    state: MapperState, kfs: KeyframeData, kf: jax.Array, scale: float, cfg: MappingConfig
+) -> MapperState:
+    h, w = level_size(*kfs.shape, scale)
+    big_l = level_number(scale)
+    key, sub = jax.random.split(state.key)
+    img, dep, var = (x[0] for x in views_at(kfs, kf[None], h, w))
+    keep = covariance_mask(
+        var, threshold=cfg.mask_threshold, kernel=cfg.mask_kernel, enabled=cfg.covariance_mask
+    )
+    cand = gaussians_from_depth(
+        img,
+        dep,
+        keep,
+        kfs.viewmats[kf],
+        kfs.intrinsics * scale,
+        sub,
+        kf,
+        theta=sampling_factor(cfg.theta_base, big_l),
+        point_size=cfg.point_size * 1.25**big_l,
+        adaptive_point_size=cfg.adaptive_point_size,
+        max_depth=cfg.max_depth,
+    )
+    g, written, ov = gs.insert(state.gaussians, cand)
+    zeros = jnp.zeros_like(state.grad_accum)
+    return dataclasses.replace(
+        state,
+        gaussians=g,
+        opt=adam_reset(state.opt, written),
+        key=key,
+        grad_accum=zeros,
+        denom=zeros,
+        overflow_insert=state.overflow_insert + ov,
+    )
+
+
+def occlusion_prune(state: MapperState, kfs: KeyframeData, cfg: MappingConfig) -> MapperState:
+    """The cycle-end prune pass (specs/mapping.md 12.9): counts as one global iteration."""
+    h, w = kfs.shape
+    kw = _render_kw(cfg, h, w)
+    g = state.gaussians
+
+    def touched(x):
+        vm, ok = x
+        return lax.cond(
+            ok,
+            lambda _: render(g, vm, kfs.intrinsics, **kw).touched > 0,
+            lambda _: jnp.zeros((g.capacity,), bool),
+            None,
+        )
+
+    seen = lax.map(touched, (kfs.viewmats[state.window], state.window_valid))
+    n_obs = jnp.sum(seen, 0)
+    full = jnp.all(state.window_valid)
+    remove = full & g.valid & (g.kf_id >= state.window[0]) & (n_obs == 0)
+    return dataclasses.replace(
+        state,
+        gaussians=gs.prune(g, remove),
+        opt=adam_reset(state.opt, remove),
+        step=state.step + 1,
+    )
+
+
+def map_keyframe(
+    state: MapperState, kfs: KeyframeData, kf: jax.Array, hyper: Hyper, *, cfg: MappingConfig
+) -> tuple[MapperState, dict]:
+    """One mapping cycle for keyframe slot `kf` (() int32). Jit with `cfg` static.
+
+    Returns (new state, metrics: num_gaussians, step and the cumulative overflow counters).
+    """
+    window = jnp.concatenate([state.window[1:], kf[None].astype(jnp.int32)])
+    window_valid = jnp.concatenate([state.window_valid[1:], jnp.ones((1,), bool)])
+    state = dataclasses.replace(
+        state, window=window, window_valid=window_valid, mapped=state.mapped.at[kf].set(True)
+    )
+    for scale in cfg.pyramid_scales:
+        h, w = level_size(*kfs.shape, scale)
+        state = _insert_level(state, kfs, kf, scale, cfg)
+        img, dep, var = views_at(kfs, state.window, h, w)
+        win_views = (kfs.viewmats[state.window], img, dep, var, state.window_valid)
+        state = lax.fori_loop(
+            0,
+            cfg.iters_per_level,
+            lambda _, s, wv=win_views, h=h, w=w: _iteration(s, kfs, wv, hyper, cfg, h, w),
+            state,
+        )
+    state = occlusion_prune(state, kfs, cfg)
+    return state, metrics_of(state)
+
+
+def metrics_of(state: MapperState) -> dict:
+    """Scalar counters for logging / metrics.json."""
+    return {
+        "num_gaussians": jnp.sum(state.gaussians.valid.astype(jnp.int32)),
+        "step": state.step,
+        "overflow_insert": state.overflow_insert,
+        "overflow_densify": state.overflow_densify,
+        "overflow_tile": state.overflow_tile,
+    }
