@@ -42,42 +42,58 @@ def corr_pyramid(
     return tuple(out)
 
 
-def _lookup_level(vol: jax.Array, coords: jax.Array, radius: int) -> jax.Array:
-    """Bilinear samples of one level on the (2r+1)² integer-offset grid around `coords`.
+def _taps(coords: jax.Array, hl: int, wl: int, r: int) -> tuple[jax.Array, ...]:
+    """Integer taps of the bilinear samples on the (2r+1)² offset grid around `coords`.
+
+    Every sample shares the fractional part of the centre, so the (2r+1)² bilinear samples need
+    only the (2r+2)² integer positions from floor(centre) − r to floor(centre) + r + 1.
 
     Args:
-        vol: (E, h, w, hl, wl) one pyramid level.
-        coords: (E, h, w, 2) sample centres (x, y) in this level's pixel units.
-        radius: r.
+        coords: (E, h, w, 2) centres (x, y) in level pixels.
+        hl, wl: level size.
+        r: radius.
 
     Returns:
-        (E, h, w, (2r+1)²), channel (ox+r)·(2r+1) + (oy+r), zero outside the volume.
+        flat: (E, h, w, 2r+2, 2r+2) int index y·wl + x into the level, [i, j] = (x tap i, y tap j);
+        inside: same shape, bool, tap inside the level;
+        fx, fy: (E, h, w, 1, 1) fractional parts.
     """
-    e, h, w, hl, wl = vol.shape
-    r = radius
-    # Every sample shares the fractional part of the centre; clamping far outside the volume
-    # keeps the integer cast safe and still yields all-zero samples.
+    # Clamping far outside the level keeps the integer cast safe and still gives all-zero taps.
     cx = jnp.clip(coords[..., 0], -(r + 2.0), wl + r + 1.0)
     cy = jnp.clip(coords[..., 1], -(r + 2.0), hl + r + 1.0)
     x0, y0 = jnp.floor(cx), jnp.floor(cy)
-    fx, fy = (cx - x0)[..., None, None], (cy - y0)[..., None, None]  # (E, h, w, 1, 1)
-    offs = jnp.arange(-r, r + 2)  # 2r+2 integer taps per axis
+    fx, fy = (cx - x0)[..., None, None], (cy - y0)[..., None, None]
+    offs = jnp.arange(-r, r + 2)
     xi = x0.astype(jnp.int32)[..., None] + offs  # (E, h, w, 2r+2)
     yi = y0.astype(jnp.int32)[..., None] + offs
     inside = ((xi >= 0) & (xi < wl))[..., :, None] & ((yi >= 0) & (yi < hl))[..., None, :]
     flat = jnp.clip(yi, 0, hl - 1)[..., None, :] * wl + jnp.clip(xi, 0, wl - 1)[..., :, None]
-    # taps[..., i, j] = V(y0 + offs[j], x0 + offs[i]): x slow, y fast.
-    taps = jnp.take_along_axis(
-        vol.reshape(e, h, w, hl * wl), flat.reshape(e, h, w, -1), axis=-1
-    ).reshape(flat.shape)
-    taps = jnp.where(inside, taps, 0.0)
+    return flat, inside, fx, fy
+
+
+def _combine(taps: jax.Array, fx: jax.Array, fy: jax.Array) -> jax.Array:
+    """(E, h, w, 2r+2, 2r+2) tap values [x, y] -> (E, h, w, (2r+1)²) bilinear samples, x slow."""
     out = (
         (1 - fx) * (1 - fy) * taps[..., :-1, :-1]
         + fx * (1 - fy) * taps[..., 1:, :-1]
         + (1 - fx) * fy * taps[..., :-1, 1:]
         + fx * fy * taps[..., 1:, 1:]
     )
-    return out.reshape(e, h, w, (2 * r + 1) ** 2)
+    return out.reshape(*out.shape[:-2], -1)
+
+
+def _lookup_level(vol: jax.Array, coords: jax.Array, radius: int) -> jax.Array:
+    """Bilinear samples of one level: vol (E, h, w, hl, wl), coords (E, h, w, 2) in level pixels.
+
+    Returns:
+        (E, h, w, (2r+1)²), channel (ox+r)·(2r+1) + (oy+r), zero outside the volume.
+    """
+    e, h, w, hl, wl = vol.shape
+    flat, inside, fx, fy = _taps(coords, hl, wl, radius)
+    taps = jnp.take_along_axis(
+        vol.reshape(e, h, w, hl * wl), flat.reshape(e, h, w, -1), axis=-1
+    ).reshape(flat.shape)
+    return _combine(jnp.where(inside, taps, 0.0), fx, fy)
 
 
 def corr_lookup(pyramid: Pyramid, coords: jax.Array, radius: int = 3) -> jax.Array:
@@ -100,3 +116,55 @@ def corr_lookup(pyramid: Pyramid, coords: jax.Array, radius: int = 3) -> jax.Arr
     return jnp.concatenate(
         [_lookup_level(vol, coords / 2**lvl, radius) for lvl, vol in enumerate(pyramid)], axis=-1
     )
+
+
+def avg_pool2(fmap: jax.Array) -> jax.Array:
+    """2×2 average pool with stride 2 (floor): (E, h, w, C) -> (E, h//2, w//2, C)."""
+    e, h, w, c = fmap.shape
+    h2, w2 = h // 2, w // 2
+    return fmap[:, : 2 * h2, : 2 * w2].reshape(e, h2, 2, w2, 2, c).mean(axis=(2, 4))
+
+
+def corr_lookup_onthefly(
+    fmap1: jax.Array,
+    fmap2: jax.Array,
+    coords: jax.Array,
+    levels: int = 4,
+    radius: int = 3,
+    scale: float = 1.0 / 16.0,
+) -> jax.Array:
+    """`corr_lookup(corr_pyramid(fmap1, fmap2), coords)` without building the volume.
+
+    Memory-light variant (DROID's `AltCorrBlock`): pooling commutes with the dot product, so level
+    l correlates `fmap1` with the 2^l-pooled `fmap2` at the (2r+2)² integer taps around each
+    centre, one tap at a time (peak memory O(E·h·w·C) instead of O(E·(h·w)²)).
+
+    Args:
+        fmap1: (E, h, w, C) source features.
+        fmap2: (E, h, w, C) target features.
+        coords: (E, h, w, 2) reprojection (x, y) into the target frame, 1/8-resolution pixels.
+        levels, radius, scale: as `corr_pyramid` / `corr_lookup`.
+
+    Returns:
+        (E, h, w, levels·(2r+1)²), same values and channel order as `corr_lookup`.
+    """
+    e, h, w, c = fmap1.shape
+    coords = coords.astype(fmap1.dtype)
+    f1 = fmap1.reshape(e, h * w, c) * scale
+    out, f2 = [], fmap2
+    for lvl in range(levels):
+        if lvl:
+            f2 = avg_pool2(f2)
+        hl, wl = f2.shape[1:3]
+        flat, inside, fx, fy = _taps(coords / 2**lvl, hl, wl, radius)
+        f2flat = f2.reshape(e, hl * wl, c)
+        idx = jnp.moveaxis(flat.reshape(e, h * w, -1), -1, 0)  # (T, E, h·w)
+
+        def tap(_, ix, f2flat=f2flat):
+            g = jnp.take_along_axis(f2flat, ix[..., None], axis=1)  # (E, h·w, C)
+            return None, jnp.sum(f1 * g, axis=-1)
+
+        _, taps = jax.lax.scan(tap, None, idx)  # (T, E, h·w)
+        taps = jnp.moveaxis(taps, 0, -1).reshape(flat.shape)
+        out.append(_combine(jnp.where(inside, taps, 0.0), fx, fy))
+    return jnp.concatenate(out, axis=-1)

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from igslam_jax.tracking.corr import corr_lookup, corr_pyramid
+from igslam_jax.tracking.corr import corr_lookup, corr_lookup_onthefly, corr_pyramid
 
 
 def _pool(f: np.ndarray, lvl: int) -> np.ndarray:
@@ -95,3 +95,15 @@ def test_lookup_gradient_in_coords(x64):
     eps = 1e-6
     fd = (loss(coords + eps * v) - loss(coords - eps * v)) / (2 * eps)
     np.testing.assert_allclose(float(jnp.vdot(g, v)), float(fd), rtol=1e-6)
+
+
+def test_onthefly_lookup_equals_pyramid_lookup():
+    rng = np.random.default_rng(3)
+    e, h, w, c = 3, 10, 13, 5
+    f1 = rng.normal(size=(e, h, w, c)).astype(np.float32)
+    f2 = rng.normal(size=(e, h, w, c)).astype(np.float32)
+    gy, gx = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    coords = (np.stack([gx, gy], -1) + rng.uniform(-6, 6, size=(e, h, w, 2))).astype(np.float32)
+    ref = jax.jit(lambda a, b, x: corr_lookup(corr_pyramid(a, b), x))(f1, f2, coords)
+    got = jax.jit(corr_lookup_onthefly)(f1, f2, coords)
+    np.testing.assert_allclose(np.asarray(got), np.asarray(ref), rtol=1e-5, atol=1e-6)
