@@ -1,0 +1,377 @@
+"""Dense bundle adjustment: Schur-complement Gauss-Newton over poses and inverse depths.
+
+Specs: tracking.md §5 (residuals, Jacobians, linear system, Schur complement, damping, solve,
+retraction, constants, motion-only BA).
+
+Problem layout (static shapes, N keyframe slots, E edge slots, P = h·w pixels):
+
+* poses (N, 7) world→camera `wxyz_xyz`, optimised where `fixed` is False (the gauge poses are
+  held exactly: their rows and columns of the reduced system are replaced by the identity);
+* inverse depths `disps` (N, h, w), one variable per pixel of every slot (frames that are the
+  source of no edge get `delta = 0`);
+* edges (i → j): `target` (E, h, w, 2) 1/8-res pixel coordinates in frame j, `weight`
+  (E, h, w, 2) confidences; the BA weight is `0.001 · weight`, zero where the point is closer
+  than MIN_DEPTH in either frame and on invalid edges.
+
+The pose-depth coupling is stored per source frame k as D+1 blocks of shape (6, P): block 0 is
+`Ei_k` (pose k) and block 1 + s is `Eij` of the s-th valid edge with source k (pose `jj`), with
+`D = max_degree` static. The Schur complement is a batch of per-source Gram matrices
+((D+1)·6)² scattered into the dense (6N, 6N) reduced camera matrix; no matrix over depth
+variables is ever formed. Edges beyond `max_degree` for one source are dropped from the whole
+problem (weight 0) and counted in `metrics["edge_overflow"]`.
+
+Invalid edges are inert: their slots are routed to an out-of-range index (`mode="drop"`), so their
+contents (even NaN) never enter a sum, and the outputs are bit-identical whatever they hold.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from igslam_jax.geometry import lie, projective
+
+MIN_DEPTH = 0.25  # CUDA BA validity (tracking.md §4); the GRU-side reprojection uses 0.2
+WEIGHT_SCALE = 1e-3  # W_e(p) = 0.001 · diag(w)
+MIN_DISP = 1e-3  # clamp after every GN step
+RCOND_TOL = 1e-10  # diagonal ratio of the undamped reduced system below which we flag
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Linearization:
+    """Normal equations of one GN iteration, in the per-source block layout.
+
+    Shapes (N slots, D = max_degree, P = h·w):
+        A: (N, N, 6, 6) pose-pose blocks (A[a, b] couples pose a with pose b).
+        v: (N, 6) pose gradient Jᵀ W r.
+        B: (N, D + 1, 6, P) pose-depth coupling per source frame (see module docstring).
+        pid: (N, D + 1) int32 pose index of each block of B (0 where the block is empty).
+        C: (N, P) depth diagonal, including eta.
+        w: (N, P) depth gradient.
+        cost: () Σ rᵀ W r over valid residuals.
+        n_obs: () number of residual coordinates with nonzero weight.
+        depth_info: () largest data term of C (0 when no depth is observable, e.g. zero baseline).
+        edge_overflow: () int32 valid edges dropped because their source exceeded max_degree.
+    """
+
+    A: jax.Array
+    v: jax.Array
+    B: jax.Array
+    pid: jax.Array
+    C: jax.Array
+    w: jax.Array
+    cost: jax.Array
+    n_obs: jax.Array
+    depth_info: jax.Array
+    edge_overflow: jax.Array
+
+
+def gauge_mask(n: int, count: int = 1) -> jax.Array:
+    """Fixed-pose mask holding the first `count` of `n` slots. Returns (n,) bool."""
+    return jnp.arange(n) < count
+
+
+def _edge_slots(ii: jax.Array, valid: jax.Array, max_degree: int) -> tuple[jax.Array, jax.Array]:
+    """Rank of every valid edge among the valid edges with the same source (E,), and the mask of
+    edges that fit in `max_degree` slots (E,)."""
+    e = ii.shape[0]
+    order = jnp.arange(e)
+    earlier = (ii[:, None] == ii[None, :]) & valid[None, :] & (order[None, :] < order[:, None])
+    slot = jnp.sum(earlier, axis=1, dtype=jnp.int32)
+    return slot, valid & (slot < max_degree)
+
+
+def linearize(
+    poses: jax.Array,
+    disps: jax.Array,
+    intrinsics: jax.Array,
+    ii: jax.Array,
+    jj: jax.Array,
+    target: jax.Array,
+    weight: jax.Array,
+    eta: jax.Array,
+    valid: jax.Array,
+    *,
+    max_degree: int = 8,
+) -> Linearization:
+    """Assemble the BA normal equations at the current estimate (tracking.md §5.2-5.4).
+
+    Args:
+        poses: (N, 7) world→camera.
+        disps: (N, h, w) inverse depth.
+        intrinsics: (4,) fx, fy, cx, cy at the BA resolution.
+        ii, jj: (E,) int source / target slots; out-of-range slots make an edge invalid.
+        target: (E, h, w, 2) target coordinates in frame jj.
+        weight: (E, h, w, 2) confidences in [0, 1].
+        eta: (N, h, w) depth damping (added to C).
+        valid: (E,) bool edge mask.
+        max_degree: static number of edge blocks per source frame.
+    """
+    n, h, w_ = disps.shape
+    p = h * w_
+    e = ii.shape[0]
+    dtype = disps.dtype
+    in_range = valid & (ii >= 0) & (ii < n) & (jj >= 0) & (jj < n)
+    slot, valid = _edge_slots(ii, in_range, max_degree)
+    edge_overflow = jnp.sum(in_range & ~valid, dtype=jnp.int32)
+    ii_c = jnp.clip(ii, 0, n - 1)
+    jj_c = jnp.clip(jj, 0, n - 1)
+
+    coords, vpix, Ji, Jj, Jz = projective.reproject(
+        poses, disps, intrinsics, ii_c, jj_c, jacobians=True, min_depth=MIN_DEPTH
+    )
+    keep = (valid[:, None, None] & (vpix > 0))[..., None]  # (E, h, w, 1)
+    r = jnp.where(keep, target - coords, 0.0).reshape(e, p, 2)
+    W = jnp.where(keep, WEIGHT_SCALE * weight, 0.0).reshape(e, p, 2)
+    keep6 = keep[..., None]
+    Jc = jnp.concatenate([jnp.where(keep6, Ji, 0.0), jnp.where(keep6, Jj, 0.0)], axis=-1)
+    Jc = Jc.reshape(e, p, 2, 12)
+    Jz = jnp.where(keep, Jz, 0.0).reshape(e, p, 2)
+
+    WJ = W[..., None] * Jc  # (E, P, 2, 12)
+    WJf = WJ.reshape(e, p * 2, 12)
+    H = jnp.einsum("exa,exb->eab", WJf, Jc.reshape(e, p * 2, 12))  # (E, 12, 12)
+    g = jnp.einsum("exa,ex->ea", WJf, r.reshape(e, p * 2))  # (E, 12)
+    Ez = jnp.einsum("epca,epc->eap", WJ, Jz)  # (E, 12, P)
+    Cz = jnp.sum(W * Jz * Jz, axis=-1)  # (E, P)
+    wz = jnp.sum(W * Jz * r, axis=-1)  # (E, P)
+
+    src = jnp.where(valid, ii_c, n)  # out-of-range: dropped by every scatter below
+    dst = jnp.where(valid, jj_c, n)
+    A = jnp.zeros((n, n, 6, 6), dtype)
+    A = A.at[src, src].add(H[:, :6, :6], mode="drop")
+    A = A.at[src, dst].add(H[:, :6, 6:], mode="drop")
+    A = A.at[dst, src].add(H[:, 6:, :6], mode="drop")
+    A = A.at[dst, dst].add(H[:, 6:, 6:], mode="drop")
+    v = (
+        jnp.zeros((n, 6), dtype)
+        .at[src]
+        .add(g[:, :6], mode="drop")
+        .at[dst]
+        .add(g[:, 6:], mode="drop")
+    )
+    C = jnp.zeros((n, p), dtype).at[src].add(Cz, mode="drop") + eta.reshape(n, p)
+    wd = jnp.zeros((n, p), dtype).at[src].add(wz, mode="drop")
+    Ei = jnp.zeros((n, 6, p), dtype).at[src].add(Ez[:, :6], mode="drop")
+
+    B = jnp.zeros((n, max_degree + 1, 6, p), dtype).at[:, 0].set(Ei)
+    B = B.at[src, 1 + slot].set(Ez[:, 6:], mode="drop")
+    pid = jnp.zeros((n, max_degree + 1), jnp.int32).at[:, 0].set(jnp.arange(n, dtype=jnp.int32))
+    pid = pid.at[src, 1 + slot].set(jj_c.astype(jnp.int32), mode="drop")
+    return Linearization(
+        A=A,
+        v=v,
+        B=B,
+        pid=pid,
+        C=C,
+        w=wd,
+        cost=jnp.sum(W * r * r),
+        n_obs=jnp.sum(W > 0, dtype=jnp.int32),
+        depth_info=jnp.max(C - eta.reshape(n, p)),
+        edge_overflow=edge_overflow,
+    )
+
+
+def _safe_inverse(C: jax.Array) -> jax.Array:
+    """Q = 1/C where C > 0, else 0 (a depth with no information and no damping stays put)."""
+    pos = C > 0
+    return jnp.where(pos, 1.0 / jnp.where(pos, C, 1.0), 0.0)
+
+
+def _dense(blocks: jax.Array) -> jax.Array:
+    """(N, N, 6, 6) blocks -> (6N, 6N) matrix."""
+    n = blocks.shape[0]
+    return blocks.transpose(0, 2, 1, 3).reshape(6 * n, 6 * n)
+
+
+def reduced_system(
+    lin: Linearization, free: jax.Array, *, motion_only: bool = False
+) -> tuple[jax.Array, jax.Array]:
+    """Reduced camera system S ξ = b with the depths eliminated (tracking.md §5.5 steps 1-2).
+
+    Rows and columns of fixed poses are zero (the caller puts the identity there).
+
+    Args:
+        lin: normal equations from `linearize`.
+        free: (N,) bool, poses being optimised.
+        motion_only: static; skip the depth elimination (S = A, b = v).
+
+    Returns:
+        S (6N, 6N) and b (6N,), undamped.
+    """
+    n = free.shape[0]
+    fpair = free[:, None] & free[None, :]
+    A = jnp.where(fpair[..., None, None], lin.A, 0.0)
+    v = jnp.where(free[:, None], lin.v, 0.0)
+    if motion_only:
+        return _dense(A), v.reshape(-1)
+    q = _safe_inverse(lin.C)  # (N, P)
+    Bf = jnp.where(free[lin.pid][..., None, None], lin.B, 0.0)  # (N, D+1, 6, P)
+    k, d1, _, p = Bf.shape
+    Bm = Bf.reshape(k, d1 * 6, p)
+    G = jnp.einsum("kmp,knp->kmn", Bm * q[:, None, :], Bm).reshape(k, d1, 6, d1, 6)
+    G = G.transpose(0, 1, 3, 2, 4)  # (N, D+1, D+1, 6, 6)
+    S = A.at[lin.pid[:, :, None], lin.pid[:, None, :]].add(-G)
+    bq = jnp.einsum("kaip,kp->kai", Bf, q * lin.w)  # (N, D+1, 6)
+    b = v.at[lin.pid].add(-bq)
+    del n
+    return _dense(S), b.reshape(-1)
+
+
+def solve_step(
+    lin: Linearization,
+    free: jax.Array,
+    lm: jax.Array,
+    ep: jax.Array,
+    *,
+    motion_only: bool = False,
+    backsub_quirk: bool = False,
+) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
+    """One damped GN step from the normal equations (tracking.md §5.5 steps 3-5, §5.7).
+
+    Args:
+        lin: normal equations.
+        free: (N,) bool optimised poses.
+        lm, ep: () traced damping, `S_dd += ep + lm·S_dd` on the reduced system's diagonal.
+        motion_only: static; poses only, depths untouched.
+        backsub_quirk: static; DROID's back-substitution skips the coupling to the first free pose.
+
+    Returns:
+        xi (N, 6) pose update (0 on fixed poses and when the factorisation fails), delta (N, P)
+        depth update, and metrics: `chol_ok`, `rcond` (min/max diagonal of the undamped reduced
+        system over free poses), `ill_conditioned`.
+    """
+    n = free.shape[0]
+    S, b = reduced_system(lin, free, motion_only=motion_only)
+    free6 = jnp.repeat(free, 6)
+    diag = jnp.diagonal(S)
+    dmax = jnp.max(jnp.where(free6, diag, 0.0))
+    dmin = jnp.min(jnp.where(free6, diag, jnp.inf))
+    rcond = jax.lax.stop_gradient(jnp.where(dmax > 0, dmin / jnp.where(dmax > 0, dmax, 1.0), 0.0))
+    S = S + jnp.diag(jnp.where(free6, ep + lm * diag, 1.0))
+    L = jnp.linalg.cholesky(S)
+    chol_ok = jnp.all(jnp.isfinite(L))
+    L = jnp.where(chol_ok, L, jnp.eye(6 * n, dtype=S.dtype))
+    y = jax.scipy.linalg.solve_triangular(L, b, lower=True)
+    x = jax.scipy.linalg.solve_triangular(L, y, lower=True, trans="T")
+    ok = chol_ok & jnp.all(jnp.isfinite(x))
+    xi = jnp.where(ok & free6, x, 0.0).reshape(n, 6)
+    ill = ~ok | (rcond < RCOND_TOL) | (lin.n_obs == 0)
+    if not motion_only:
+        pose_info = jnp.max(jnp.abs(jnp.diagonal(lin.A, axis1=2, axis2=3)))
+        ill = ill | (lin.depth_info <= RCOND_TOL * pose_info)
+    metrics = dict(chol_ok=ok, rcond=rcond, ill_conditioned=jax.lax.stop_gradient(ill))
+    if motion_only:
+        return xi, jnp.zeros_like(lin.w), metrics
+    xb = xi
+    if backsub_quirk:
+        first_free = jnp.argmax(free)
+        xb = jnp.where((jnp.arange(n) == first_free)[:, None], 0.0, xi)
+    q = _safe_inverse(lin.C)
+    Exi = jnp.einsum("kaip,kai->kp", lin.B, jnp.where(free[lin.pid][..., None], xb[lin.pid], 0.0))
+    delta = q * (lin.w - Exi)
+    return xi, delta, metrics
+
+
+def ba_step(
+    poses: jax.Array,
+    disps: jax.Array,
+    intrinsics: jax.Array,
+    ii: jax.Array,
+    jj: jax.Array,
+    target: jax.Array,
+    weight: jax.Array,
+    eta: jax.Array,
+    valid: jax.Array,
+    fixed: jax.Array,
+    lm: jax.Array,
+    ep: jax.Array,
+    *,
+    max_degree: int = 8,
+    motion_only: bool = False,
+    backsub_quirk: bool = False,
+) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
+    """One Gauss-Newton iteration: linearise, Schur solve, left retraction, clamp.
+
+    Shapes as in `ba`. Returns updated poses (N, 7), disps (N, h, w) and metrics
+    (`cost` before the step, `chol_ok`, `rcond`, `ill_conditioned`, `edge_overflow`).
+    """
+    n, h, w_ = disps.shape
+    lin = linearize(
+        poses, disps, intrinsics, ii, jj, target, weight, eta, valid, max_degree=max_degree
+    )
+    free = ~fixed
+    xi, delta, metrics = solve_step(
+        lin, free, lm, ep, motion_only=motion_only, backsub_quirk=backsub_quirk
+    )
+    new_poses = jnp.where(free[:, None], lie.retract_left(poses, xi), poses)
+    new_disps = disps if motion_only else jnp.maximum(disps + delta.reshape(n, h, w_), MIN_DISP)
+    metrics = dict(metrics, cost=lin.cost, edge_overflow=lin.edge_overflow)
+    return new_poses, new_disps, metrics
+
+
+@functools.partial(jax.jit, static_argnames=("iters", "max_degree", "motion_only", "backsub_quirk"))
+def ba(
+    poses: jax.Array,
+    disps: jax.Array,
+    intrinsics: jax.Array,
+    ii: jax.Array,
+    jj: jax.Array,
+    target: jax.Array,
+    weight: jax.Array,
+    eta: jax.Array,
+    valid: jax.Array,
+    fixed: jax.Array,
+    lm: jax.Array,
+    ep: jax.Array,
+    *,
+    iters: int = 2,
+    max_degree: int = 8,
+    motion_only: bool = False,
+    backsub_quirk: bool = False,
+) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
+    """Dense BA: `iters` Gauss-Newton iterations in a `lax.scan` (tracking.md §5).
+
+    Args:
+        poses: (N, 7) world→camera `wxyz_xyz`.
+        disps: (N, h, w) inverse depths.
+        intrinsics: (4,) fx, fy, cx, cy at (h, w).
+        ii, jj: (E,) int32 edge source / target slots.
+        target: (E, h, w, 2) target pixel coordinates in frame jj.
+        weight: (E, h, w, 2) confidences (BA uses 0.001·weight).
+        eta: (N, h, w) depth damping (GO/IG-SLAM: 0.2·damping + 1e-7).
+        valid: (E,) bool edge mask; invalid edges are inert.
+        fixed: (N,) bool gauge poses (never move); see `gauge_mask`.
+        lm, ep: () traced damping (`Hyper.ba_lm`, `Hyper.ba_ep`).
+        iters: static GN iterations.
+        max_degree: static edge blocks per source frame (overflow counted, see module doc).
+        motion_only: static; optimise poses only.
+        backsub_quirk: static; reproduce DROID's t0 back-substitution guard (off = correct).
+
+    Returns:
+        poses (N, 7), disps (N, h, w), metrics: `cost` (iters,) weighted squared error before
+        each iteration, `rcond` (iters,), `chol_ok` (iters,), `ill_conditioned` () any iteration,
+        `edge_overflow` () int32.
+    """
+
+    def body(carry, _):
+        p, d = carry
+        p, d, m = ba_step(
+            p, d, intrinsics, ii, jj, target, weight, eta, valid, fixed, lm, ep,
+            max_degree=max_degree, motion_only=motion_only, backsub_quirk=backsub_quirk,
+        )  # fmt: skip
+        return (p, d), m
+
+    (poses, disps), m = jax.lax.scan(body, (poses, disps), None, length=iters)
+    metrics = dict(
+        cost=m["cost"],
+        rcond=m["rcond"],
+        chol_ok=m["chol_ok"],
+        ill_conditioned=jnp.any(m["ill_conditioned"]),
+        edge_overflow=m["edge_overflow"][-1],
+    )
+    return poses, disps, metrics
