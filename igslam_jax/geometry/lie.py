@@ -53,8 +53,14 @@ def log(p: jax.Array) -> jax.Array:
 
 
 def retract_left(poses: jax.Array, xi: jax.Array) -> jax.Array:
-    """Left retraction exp(xi)·poses. poses: (..., 7); xi: (..., 6). Returns (..., 7)."""
-    return compose(exp(xi), poses)
+    """Left retraction exp(xi)·poses. poses: (..., 7); xi: (..., 6). Returns (..., 7).
+
+    The quaternion is renormalised, so repeated BA updates do not drift off the unit sphere (for a
+    unit input this changes neither the value nor the derivative with respect to xi).
+    """
+    out = compose(exp(xi), poses)
+    q = out[..., :4]
+    return jnp.concatenate([q / jnp.linalg.norm(q, axis=-1, keepdims=True), out[..., 4:]], -1)
 
 
 def adjoint(p: jax.Array) -> jax.Array:
@@ -80,7 +86,9 @@ def from_matrix(M: jax.Array) -> jax.Array:
 
     Returns (..., 7).
     """
-    return jaxlie.SE3.from_matrix(M).wxyz_xyz
+    M = jnp.asarray(M)
+    rotation = jaxlie.SO3.from_matrix(M[..., :3, :3])
+    return jaxlie.SE3.from_rotation_and_translation(rotation, M[..., :3, 3]).wxyz_xyz
 
 
 def from_lietorch(v: jax.Array) -> jax.Array:

@@ -78,6 +78,7 @@ def test_group_axioms_against_matrices(x64):
         lie.act(a, X), np.einsum("nij,nj->ni", Ma[:, :3, :3], X) + Ma[:, :3, 3], atol=1e-12
     )
     np.testing.assert_allclose(lie.as_matrix(lie.from_matrix(lie.as_matrix(a))), Ma, atol=1e-12)
+    np.testing.assert_allclose(lie.as_matrix(lie.from_matrix(Ma[:, :3])), Ma, atol=1e-12)
 
 
 def test_exp_log_round_trip_and_matrix_exponential(x64):
@@ -98,6 +99,14 @@ def test_left_retraction_is_matrix_exp_times_pose(x64):
     out = lie.as_matrix(lie.retract_left(p, jnp.asarray(xi)))
     ref = np.stack([scipy.linalg.expm(_hat(x)) @ m for x, m in zip(xi, M, strict=True)])
     np.testing.assert_allclose(out, ref, atol=1e-12)
+
+
+def test_retract_left_renormalises_drifted_quaternions(x64):
+    p, M = _random_poses(12, 3)
+    drifted = p.at[:, :4].multiply(1.01)
+    out = lie.retract_left(drifted, jnp.zeros((3, 6)))
+    np.testing.assert_allclose(np.linalg.norm(out[:, :4], axis=-1), 1.0, atol=1e-14)
+    np.testing.assert_allclose(lie.as_matrix(out), M, atol=1e-12)
 
 
 def test_adjoint_identity(x64):
@@ -180,6 +189,9 @@ def test_gradients_finite_and_correct_at_zero(x64):
     check_grads(
         lambda q: lie.log(q), (lie.identity_poses(2, jnp.float64),), order=1, modes=("fwd", "rev")
     )
+    # Interpolating between equal poses goes through log(identity): still finite.
+    J = jax.jacrev(lambda q: lie.interpolate(q, p, jnp.full(3, 0.4)))(p)
+    assert np.all(np.isfinite(J))
     # d/dξ of exp(ξ)·X at 0 is [I, -[X]x] (left perturbation of a point).
     X = jnp.array([0.3, -1.2, 2.0])
     J = jax.jacfwd(lambda xi: lie.act(lie.exp(xi), X))(jnp.zeros(6))
