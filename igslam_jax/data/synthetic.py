@@ -30,7 +30,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
-import inspect
 import json
 import os
 import shutil
@@ -39,6 +38,7 @@ from pathlib import Path
 
 import cv2
 import numpy as onp
+import skimage
 import yaml
 from tqdm import tqdm
 
@@ -78,9 +78,10 @@ class _View:
     intrinsics: tuple[float, float, float, float]
 
     def digest(self) -> str:
-        source = inspect.getsource(synthetic_scene).encode()
-        h = hashlib.sha1(source)
-        h.update(repr(dataclasses.astuple(self)).encode())
+        """Cache key: this view, the renderer's source and the libraries that shape the frames."""
+        h = hashlib.sha1(Path(synthetic_scene.__file__).read_bytes())
+        versions = (onp.__version__, skimage.__version__, cv2.__version__)
+        h.update(repr((dataclasses.astuple(self), versions)).encode())
         return h.hexdigest()[:16]
 
 

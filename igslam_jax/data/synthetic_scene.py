@@ -145,8 +145,9 @@ def _yaw_matrix(yaw: float) -> onp.ndarray:
 
 
 def _inverse(d: onp.ndarray) -> onp.ndarray:
-    """1 / d with exact zeros replaced by a tiny number (slab bounds become +-inf, never NaN)."""
-    return 1.0 / onp.where(d == 0.0, 1e-300, d)
+    """1 / d, +-inf for (signed) zeros: slab bounds of axis-parallel rays become +-inf."""
+    with onp.errstate(divide="ignore"):
+        return 1.0 / d
 
 
 def _extreme3(x: onp.ndarray, better) -> tuple[onp.ndarray, onp.ndarray]:
@@ -556,8 +557,13 @@ class SyntheticScene:
                 idx = onp.flatnonzero(
                     (proj * proj >= far * (d * d).sum(0)) & ((proj > 0) | (far < 0))
                 )
-            if idx is None:
-                idx = onp.arange(m)
+            if idx is None:  # every ray
+                t, f = p.intersect(o, d)
+                closer = t < best
+                best = onp.where(closer, t, best)
+                prim = onp.where(closer, k, prim)
+                face = onp.where(closer, f, face)
+                continue
             if len(idx) == 0:
                 continue
             t, f = p.intersect(o, d[:, idx])
@@ -606,6 +612,9 @@ class SyntheticScene:
         c2w = onp.asarray(c2w, onp.float64)
         fx, fy, cx, cy = (float(v) for v in intrinsics)
         o, rot = c2w[:3, 3], c2w[:3, :3]
+        room = self.primitives[0]
+        if onp.any(onp.abs(o - room.center) >= room.half):
+            raise ValueError(f"camera centre {o} is outside the room")
         sub = (onp.arange(supersample) + 0.5) / supersample - 0.5
         offsets = onp.stack(onp.meshgrid(sub, sub, indexing="xy"), -1).reshape(-1, 2)
         offsets = onp.concatenate([onp.zeros((1, 2)), offsets])  # (R, 2), centre ray first

@@ -11,9 +11,11 @@ import pytest
 
 from igslam_jax.commands import synth as synth_cmd
 from igslam_jax.config import load_config
+from igslam_jax.data.registry import open_dataset
 from igslam_jax.data.synthetic import (
     DEPTH_SCALE,
     JPEG_QUALITY,
+    TUM_T0,
     SyntheticDataset,
     write_synthetic,
 )
@@ -366,3 +368,30 @@ def test_synth_command(tmp_path, capsys):
     assert back.data.synthetic.seed == 5 and dataclasses.asdict(back)["camera"]["fx"] == 24.0
     with pytest.raises(UserError):
         synth_cmd.main(parser.parse_args([str(tmp_path / "o"), "--format", "tum", "--frames", "0"]))
+
+
+# --- round trip through the real readers -------------------------------------------------------
+
+
+@pytest.mark.parametrize("fmt", ["tum", "replica"])
+def test_round_trip_through_reader(tmp_path, fmt):
+    """write_synthetic -> igslam.yaml -> the dataset's own reader: same frames, poses, intrinsics."""
+    cfg = _small_cfg("camera.H_out=48", "camera.W_out=64", "data.synthetic.num_frames=5")
+    out = write_synthetic(tmp_path / fmt, fmt, cfg)
+    back = open_dataset(load_config(out / "igslam.yaml"))
+    assert type(back).__name__ == {"tum": "TumDataset", "replica": "ReplicaDataset"}[fmt]
+    ref = SyntheticDataset(cfg, cache_dir=None)
+    assert len(back) == len(ref) == 5
+    onp.testing.assert_allclose(back.gt_poses, ref.gt_poses, atol=1e-6)
+    if fmt == "tum":
+        onp.testing.assert_allclose(back.timestamps - TUM_T0, ref.timestamps, atol=1e-6)
+    for i in range(5):
+        a, b = back[i], ref[i]
+        onp.testing.assert_allclose(a.intrinsics, b.intrinsics, rtol=1e-12)
+        onp.testing.assert_allclose(a.gt_pose, b.gt_pose, atol=1e-6)
+        scale = DEPTH_SCALE[fmt]
+        onp.testing.assert_allclose(a.gt_depth, b.gt_depth, atol=0.5 / scale + 1e-6)
+        if fmt == "tum":  # lossless PNG: exactly the 8-bit quantisation of the float render
+            onp.testing.assert_allclose(a.image, onp.rint(b.image * 255) / 255, atol=1e-6)
+        else:  # JPEG quality 98, 4:4:4: see test_write_replica_layout
+            assert onp.abs(a.image - b.image).mean() < 0.008
