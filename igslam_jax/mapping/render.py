@@ -1,0 +1,150 @@
+"""Public rasterizer API: `render(gaussians, viewmat, intrinsics, ...) -> RenderOutput`.
+
+Inria / MonoGS semantics (specs/mapping.md 2): black background, unnormalised depth sum(w z),
+accumulated alpha, 16 x 16 tiles, per tile the `k_tile` nearest Gaussians (by camera z) whose
+3-sigma tile rectangle covers it.
+
+Differentiability: colors, depths and alphas are differentiable w.r.t. every float field of the
+buffer (and the pose / intrinsics). `touched`, `radii` and `overflow` are integer-valued
+statistics. For the densification statistic pass `means2d_offset = zeros((G, 2))` and
+differentiate w.r.t. it: the gradient is dLoss/dmeans2d in pixel units (MonoGS' "viewspace"
+gradient is this times (W/2, H/2)). Under `jax.vmap(render, in_axes=(None, 0, 0))` a
+`means2d_offset` keyword argument is mapped over its leading axis, so give it shape (V, G, 2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from igslam_jax.mapping import reference
+from igslam_jax.mapping.binning import bin_gaussians, default_max_pairs, tile_grid
+from igslam_jax.mapping.gaussians import GaussianBuffer
+from igslam_jax.mapping.project import project_gaussians
+
+BACKENDS = ("reference", "reference_autodiff")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class RenderOutput:
+    """One rendered view. G_MAX is the buffer capacity."""
+
+    colors: jax.Array  # (H, W, 3) composited RGB (black background)
+    depths: jax.Array  # (H, W) unnormalised depth sum_i w_i z_i (MonoGS)
+    alphas: jax.Array  # (H, W) accumulated alpha 1 - T_final
+    touched: jax.Array  # (G_MAX,) float32 pixels each Gaussian was composited at
+    radii: jax.Array  # (G_MAX,) int32 screen radius (0 = culled / invalid)
+    means2d: jax.Array  # (G_MAX, 2) projected centres (u, v) in pixels (+ means2d_offset)
+    overflow: jax.Array  # () int32 tiles rendered with fewer candidates than cover them
+
+
+def _tile_pixels(width: int, height: int, tile: int, dtype) -> tuple[jax.Array, jax.Array]:
+    """Pixel centres (n_tiles, tile², 2) of every tile and their in-image mask (n_tiles, tile²)."""
+    gx, gy = tile_grid(width, height, tile)
+    ty, tx = jnp.divmod(jnp.arange(gx * gy), gx)
+    py, px = jnp.divmod(jnp.arange(tile * tile), tile)
+    x = tx[:, None] * tile + px[None, :]
+    y = ty[:, None] * tile + py[None, :]
+    pix = jnp.stack([x, y], -1).astype(dtype) + 0.5
+    return pix, (x < width) & (y < height)
+
+
+def _untile(a: jax.Array, width: int, height: int, tile: int) -> jax.Array:
+    """(n_tiles, tile², ...) per-tile pixels -> (H, W, ...) image."""
+    gx, gy = tile_grid(width, height, tile)
+    rest = a.shape[2:]
+    a = a.reshape(gy, gx, tile, tile, *rest)
+    a = jnp.swapaxes(a, 1, 2).reshape(gy * tile, gx * tile, *rest)
+    return a[:height, :width]
+
+
+@functools.partial(
+    jax.jit,
+    static_argnames=("width", "height", "near", "k_tile", "tile", "backend", "max_pairs"),
+)
+def render(
+    gaussians: GaussianBuffer,
+    viewmat: jax.Array,
+    intrinsics: jax.Array,
+    *,
+    width: int,
+    height: int,
+    near: float = 0.01,
+    k_tile: int = 256,
+    tile: int = 16,
+    backend: str = "reference",
+    means2d_offset: jax.Array | None = None,
+    max_pairs: int | None = None,
+) -> RenderOutput:
+    """Rasterize the buffer into one view.
+
+    Args:
+        gaussians: the map (capacity G_MAX); invalid slots change no output bit.
+        viewmat: (4, 4) world -> camera.
+        intrinsics: (4,) fx, fy, cx, cy at this width / height.
+        width, height: image size (static).
+        near: near plane; Gaussians with camera z <= near are culled (static).
+        k_tile: candidates per tile (static); tiles with more report in `overflow`.
+        tile: tile side in pixels (static).
+        backend: "reference" (pure jnp, custom backward scan) or "reference_autodiff" (same
+            forward, plain autodiff: forward-mode capable, slower reverse mode); static.
+        means2d_offset: optional (G_MAX, 2) zeros to differentiate for dLoss/dmeans2d.
+        max_pairs: static size of the tile-Gaussian pair buffer
+            (default `binning.default_max_pairs`).
+
+    Returns:
+        `RenderOutput`.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown render backend {backend!r}; expected one of {BACKENDS}")
+    g = gaussians.capacity
+    gx, gy = tile_grid(width, height, tile)
+    if max_pairs is None:
+        max_pairs = default_max_pairs(g, gx * gy, k_tile)
+
+    proj = project_gaussians(gaussians, viewmat, intrinsics, width=width, height=height, near=near)
+    bins = bin_gaussians(
+        proj.means2d,
+        proj.radii,
+        proj.depths,
+        width=width,
+        height=height,
+        tile=tile,
+        k_tile=k_tile,
+        max_pairs=max_pairs,
+    )
+    means2d = proj.means2d if means2d_offset is None else proj.means2d + means2d_offset
+    visible = bins.radii > 0
+    feats = jnp.concatenate(
+        [
+            means2d,
+            proj.conics,
+            (proj.opacities * visible)[:, None],
+            gaussians.colors,
+            proj.depths[:, None],
+        ],
+        -1,
+    )  # (G, F)
+    cand = jnp.where(bins.mask[..., None], feats[bins.ids], 0.0)  # (n_tiles, K, F)
+    pix, inside = _tile_pixels(width, height, tile, feats.dtype)
+    color, depth, alpha, touched = reference.composite_tiles(
+        cand, bins.mask, pix, inside, autodiff=backend == "reference_autodiff"
+    )
+    touched = (
+        jnp.zeros((g,), jnp.float32)
+        .at[bins.ids]
+        .add(jnp.where(bins.mask, touched, 0).astype(jnp.float32))
+    )
+    return RenderOutput(
+        colors=_untile(color, width, height, tile),
+        depths=_untile(depth, width, height, tile),
+        alphas=_untile(alpha, width, height, tile),
+        touched=touched,
+        radii=bins.radii,
+        means2d=means2d,
+        overflow=bins.overflow,
+    )
