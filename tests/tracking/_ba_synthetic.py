@@ -101,7 +101,7 @@ def dense_normal_equations(poses, disps, intr, ii, jj, target, weight, eta, fixe
         d = disps + x[6 * nf :].reshape(n, h, w)
         return project(lie.retract_left(poses, xi), d, intr, ii, jj).reshape(-1)
 
-    J = jax.jacfwd(proj_of)(jnp.zeros(6 * nf + n * h * w))
+    J = jax.jit(jax.jacfwd(proj_of))(jnp.zeros(6 * nf + n * h * w))
     H = J.T @ (W[:, None] * J)
     H = H + jnp.diag(jnp.concatenate([jnp.zeros(6 * nf), eta.reshape(-1)]))
     g = J.T @ (W * r0)

@@ -169,7 +169,7 @@ def _unrolled(prob, poses0, disps0, fixed, iters):
             )
         return jnp.concatenate([lie.log(p).reshape(-1), d.reshape(-1)])
 
-    return f
+    return jax.jit(f)
 
 
 def test_check_grads_wrt_targets_and_weights(x64):
