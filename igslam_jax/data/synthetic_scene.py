@@ -447,7 +447,11 @@ def _layout(
         ext = onp.array([c * half_xy[0] + s * half_xy[1], s * half_xy[0] + c * half_xy[1]])
         for _ in range(tries):
             x = rng.uniform(-X / 2 + ext[0] + 0.02, X / 2 - ext[0] - 0.02)
-            y = Y / 2 - ext[1] if flush else rng.uniform(-Y / 2 + ext[1], Y / 2 - ext[1] - 0.02)
+            y = (
+                Y / 2 - ext[1] - 0.01
+                if flush
+                else rng.uniform(-Y / 2 + ext[1], Y / 2 - ext[1] - 0.02)
+            )
             lo, hi = onp.array([x, y]) - ext, onp.array([x, y]) + ext
             if _gap(lo, hi, cam_lo, cam_hi) < _CLEARANCE:
                 continue
@@ -480,7 +484,9 @@ def _layout(
         side = rng.choice([-1.0, 1.0])
         off = rot @ onp.array([side * 0.45 * top[0], rng.uniform(-0.3, 0.3) * top[1], 0.0])
         prims.append(
-            Sphere(onp.array([*(xy + off[:2]), height + radius]), radius, mats.faces("x", 1))
+            Sphere(
+                onp.array([*(xy + off[:2]), height + radius]), radius, mats.faces("furniture", 1)
+            )
         )
         small = rng.uniform(0.06, 0.12, 3)
         off = rot @ onp.array([-side * 0.5 * top[0], 0.0, 0.0])

@@ -123,6 +123,35 @@ def test_depth_is_exact_nearest_surface(seed):
         assert _scene_sdf(scene, before.reshape(-1, 3)).min() > 0.0
 
 
+def _look_at(eye: onp.ndarray, target: onp.ndarray) -> onp.ndarray:
+    """Independent look-at camera-to-world (OpenCV axes, world z up)."""
+    z = (target - eye) / onp.linalg.norm(target - eye)
+    x = onp.cross(z, [0.0, 0.0, 1.0])
+    x /= onp.linalg.norm(x)
+    c2w = onp.eye(4)
+    c2w[:3, :3] = onp.stack([x, onp.cross(z, x), z], axis=1)
+    c2w[:3, 3] = eye
+    return c2w
+
+
+def test_every_primitive_is_hit_exactly():
+    """Aim at each piece of furniture: the centre pixel lands on it, all pixels on surfaces."""
+    scene = scene_from_seed(2)
+    eye = scene.camera_path(1, 30.0)[1][0, :3, 3]
+    kinds = set()
+    K = (40.0, 40.0, 15.5, 11.5)
+    for prim in scene.primitives[1:]:
+        c2w = _look_at(eye, prim.bound[0])
+        _, depth = scene.render(c2w, K, 32, 24)
+        o, d = _rays(c2w, K, 32, 24)
+        p = (o + depth[..., None] * d).reshape(-1, 3)
+        onp.testing.assert_array_less(onp.abs(_scene_sdf(scene, p)), 1e-4)
+        hit = o + depth[11:13, 15:17, None] * d[11:13, 15:17]  # pixels around the centre ray
+        if onp.abs(_sdf(prim, hit.reshape(-1, 3))).min() < 1e-4:
+            kinds.add(type(prim).__name__)
+    assert kinds == {"Box", "Sphere", "Cylinder"}
+
+
 def test_floor_depth_matches_ray_plane_formula():
     """Where the floor is visible, z-depth = (0 - o_z) / d_z with camera-z-normalised rays."""
     scene = scene_from_seed(0)
