@@ -67,10 +67,17 @@ def texture_bank() -> dict[str, onp.ndarray]:
     return bank
 
 
-def _mirror(i: onp.ndarray, n: int) -> onp.ndarray:
-    """Integer texel index -> index in [0, n) under mirrored repetition (period 2n)."""
-    m = onp.mod(i, 2 * n)
-    return onp.where(m >= n, 2 * n - 1 - m, m)
+def _fold(x: onp.ndarray, n: int) -> tuple[onp.ndarray, onp.ndarray, onp.ndarray]:
+    """Mirrored tiling of a texel coordinate: bilinear neighbours (M,) i0, i1 and weight of i1.
+
+    Folding x into [-0.5, n - 0.5] (reflection about the texture's edges, period 2n) and clamping
+    the neighbour indices equals bilinear interpolation of the mirror-repeated texture.
+    """
+    y = onp.mod(x + 0.5, 2 * n) - 0.5
+    y = onp.where(y > n - 0.5, 2 * n - 1 - y, y)
+    y0 = onp.floor(y)
+    i0 = y0.astype(onp.int64)
+    return onp.maximum(i0, 0), onp.minimum(i0 + 1, n - 1), (y - y0).astype(onp.float32)[:, None]
 
 
 def sample_texture(tex: onp.ndarray, s: onp.ndarray, t: onp.ndarray) -> onp.ndarray:
@@ -85,11 +92,9 @@ def sample_texture(tex: onp.ndarray, s: onp.ndarray, t: onp.ndarray) -> onp.ndar
     """
     h, w = tex.shape[:2]
     flat = tex.reshape(h * w, -1)
-    s0, t0 = onp.floor(s), onp.floor(t)
-    a, b = (s - s0).astype(onp.float32)[:, None], (t - t0).astype(onp.float32)[:, None]
-    si, ti = s0.astype(onp.int64), t0.astype(onp.int64)
-    c0, c1 = _mirror(si, w), _mirror(si + 1, w)
-    r0, r1 = _mirror(ti, h) * w, _mirror(ti + 1, h) * w
+    c0, c1, a = _fold(s, w)
+    r0, r1, b = _fold(t, h)
+    r0, r1 = r0 * w, r1 * w
     top = flat[r0 + c0] * (1 - a) + flat[r0 + c1] * a
     bottom = flat[r1 + c0] * (1 - a) + flat[r1 + c1] * a
     out = top * (1 - b) + bottom * b

@@ -24,6 +24,7 @@ from igslam_jax.data.synthetic_scene import (
     Sphere,
     SyntheticScene,
     camera_path,
+    sample_texture,
     scene_from_seed,
 )
 from igslam_jax.errors import UserError
@@ -424,3 +425,24 @@ def test_round_trip_through_reader(tmp_path, fmt):
             onp.testing.assert_allclose(a.image, onp.rint(b.image * 255) / 255, atol=1e-6)
         else:  # JPEG quality 98, 4:4:4: see test_write_replica_layout
             assert onp.abs(a.image - b.image).mean() < 0.008
+
+
+def test_texture_lookup_matches_mirror_tiled_bilinear():
+    """Mirrored-tiling bilinear lookup == scipy's order-1 interpolation of an explicitly tiled
+    texture (numpy 'symmetric' padding = edge-repeating mirror)."""
+    from scipy.ndimage import map_coordinates
+
+    rng = onp.random.default_rng(0)
+    tex = rng.random((7, 5)).astype(onp.float32)
+    s = rng.uniform(-23.0, 31.0, 500)
+    t = rng.uniform(-19.0, 25.0, 500)
+    pad = 40
+    tiled = onp.pad(tex, pad, mode="symmetric")
+    ref = map_coordinates(tiled, [t + pad, s + pad], order=1)
+    onp.testing.assert_allclose(sample_texture(tex, s, t), ref, atol=1e-5)
+    rgb = rng.random((6, 9, 3)).astype(onp.float32)
+    got = sample_texture(rgb, s, t)
+    for c in range(3):
+        tiled = onp.pad(rgb[..., c], pad, mode="symmetric")
+        ref = map_coordinates(tiled, [t + pad, s + pad], order=1)
+        onp.testing.assert_allclose(got[:, c], ref, atol=1e-5)
