@@ -5,7 +5,9 @@
 `num_frames` / `fps`, clipped by `data.start_idx / stride / max_frames`. Frames are rendered
 directly at the working resolution (camera.H_out x W_out) with `camera.intrinsics_out()`, not
 rendered at the raw size and resized: the geometry is the same as the loaders' resize + crop rule
-and the ground-truth depth stays exact. Rendered frames are kept in memory and, unless disabled,
+and the ground-truth depth stays exact. (The DROID-family intrinsics scaling has no half-pixel
+correction, so a raw frame resized by a loader sits a fraction of a pixel away from its scaled
+intrinsics; frames rendered here match `intrinsics_out()` exactly.) Rendered frames are kept in memory and, unless disabled,
 on disk under `~/.cache/igslam_jax/synthetic/` (keyed by a hash of the renderer's source, seed,
 size, intrinsics and path sampling; set `IGSLAM_JAX_SYNTHETIC_CACHE` to another folder, or to
 an empty string to disable).
@@ -22,7 +24,9 @@ an empty string to disable).
   `cam_params.json` (as Replica's).
 
 Both also get `calib.txt` (`fx fy cx cy`) and `igslam.yaml`, a config that reads the folder back
-(data.dataset, data.path and the camera block with the format's depth scale).
+(data.dataset, data.path and the camera block with the format's depth scale and no distortion).
+For TUM at fps >= `data.frame_rate` (32 Hz) it switches off the reader's thinning, which would
+otherwise drop frames.
 """
 
 from __future__ import annotations
@@ -225,7 +229,9 @@ def _tum_lists(root: Path, stamps: list[str], c2w: onp.ndarray) -> None:
 def _readback_config(cfg: SlamConfig, fmt: str, out: Path) -> dict:
     doc = config_to_dict(cfg)
     doc["data"].update(dataset=fmt, path=str(out.resolve()))
-    doc["camera"]["png_depth_scale"] = DEPTH_SCALE[fmt]
+    doc["camera"].update(png_depth_scale=DEPTH_SCALE[fmt], distortion=[])  # ideal pinhole
+    if fmt == "tum" and cfg.data.synthetic.fps >= cfg.data.frame_rate > 0:
+        doc["data"]["frame_rate"] = 0.0  # the TUM thinning would drop frames: keep them all
     return doc
 
 

@@ -403,10 +403,15 @@ def test_synth_command(tmp_path, capsys):
 # --- round trip through the real readers -------------------------------------------------------
 
 
-@pytest.mark.parametrize("fmt", ["tum", "replica"])
-def test_round_trip_through_reader(tmp_path, fmt):
+@pytest.mark.parametrize("fmt, fps", [("tum", 30.0), ("tum", 60.0), ("replica", 30.0)])
+def test_round_trip_through_reader(tmp_path, fmt, fps):
     """write_synthetic -> igslam.yaml -> the dataset's own reader: same frames, poses, intrinsics."""
-    cfg = _small_cfg("camera.H_out=48", "camera.W_out=64", "data.synthetic.num_frames=5")
+    cfg = _small_cfg(
+        "camera.H_out=48",
+        "camera.W_out=64",
+        "data.synthetic.num_frames=5",
+        f"data.synthetic.fps={fps}",
+    )
     out = write_synthetic(tmp_path / fmt, fmt, cfg)
     back = open_dataset(load_config(out / "igslam.yaml"))
     assert type(back).__name__ == {"tum": "TumDataset", "replica": "ReplicaDataset"}[fmt]
