@@ -25,7 +25,7 @@ import jax
 import numpy as np
 
 from igslam_jax.errors import UserError
-from igslam_jax.tracking.network import Params, init_params
+from igslam_jax.tracking.network import Params, param_shapes
 
 PREFIX = "module."
 SLICED_HEADS = ("update.delta.2", "update.weight.2")
@@ -41,7 +41,7 @@ def _flax_to_torch_name(path: tuple[str, ...]) -> str:
 @functools.cache
 def model_shapes() -> dict[tuple[str, ...], tuple[int, ...]]:
     """Flax param path -> shape (HWIO kernels) of the DROID network."""
-    return {p: tuple(v.shape) for p, v in _flat(jax.eval_shape(init_params, jax.random.key(0)))}
+    return {p: tuple(v.shape) for p, v in _flat(param_shapes())}
 
 
 def expected_torch_shapes() -> dict[str, tuple[int, ...]]:

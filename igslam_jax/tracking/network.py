@@ -13,6 +13,8 @@ jittable with static shapes and differentiable in every input and in the params.
 
 from __future__ import annotations
 
+import functools
+import math
 from typing import Any
 
 import flax.linen as nn
@@ -177,23 +179,17 @@ FNET = BasicEncoder(128, instance=True)
 CNET = BasicEncoder(256, instance=False)
 
 
-def init_params(key: jax.Array, height: int = 64, width: int = 64) -> Params:
-    """Random parameters with the layout and shapes of a converted `droid.pth`.
-
-    Args:
-        key: PRNG key.
-        height, width: a valid image size (multiples of 8) used only to trace the modules.
-    """
+def _flax_init(key: jax.Array) -> Params:
+    """Flax's own initialization, traced on a tiny 64×64 input (used for shapes only)."""
     k1, k2, k3 = jax.random.split(key, 3)
-    img = jnp.zeros((1, height, width, 3), jnp.float32)
-    h, w = height // 8, width // 8
-    feat = jnp.zeros((1, h, w, 128), jnp.float32)
+    img = jnp.zeros((1, 64, 64, 3), jnp.float32)
+    feat = jnp.zeros((1, 8, 8, 128), jnp.float32)
     update = UpdateModule(1).init(
         k3,
         feat,
         feat,
-        jnp.zeros((1, h, w, 196), jnp.float32),
-        jnp.zeros((1, h, w, 4), jnp.float32),
+        jnp.zeros((1, 8, 8, 196), jnp.float32),
+        jnp.zeros((1, 8, 8, 4), jnp.float32),
         jnp.zeros((1,), jnp.int32),
         jnp.ones((1,), bool),
     )
@@ -202,6 +198,38 @@ def init_params(key: jax.Array, height: int = 64, width: int = 64) -> Params:
         "cnet": CNET.init(k2, img)["params"],
         "update": update["params"],
     }
+
+
+@functools.cache
+def param_shapes() -> Params:
+    """The params tree as `jax.ShapeDtypeStruct` leaves (kernels HWIO, biases (O,))."""
+    return jax.eval_shape(_flax_init, jax.random.key(0))
+
+
+@jax.jit
+def init_params(key: jax.Array) -> Params:
+    """Random parameters with the layout and shapes of a converted `droid.pth`.
+
+    Kernels are LeCun-normal (std 1/sqrt(kh·kw·in)), biases zero: for tests and for training from
+    scratch; real tracking loads converted `droid.pth` weights (`convert.load_params`).
+
+    Args:
+        key: PRNG key.
+    """
+    leaves, treedef = jax.tree.flatten(param_shapes())
+    kernels = [s for s in leaves if len(s.shape) == 4]
+    # one normal draw sliced into all kernels (one RNG op compiles far faster than 51)
+    z = jax.random.normal(key, (sum(math.prod(s.shape) for s in kernels),), jnp.float32)
+    out, start = [], 0
+    for s in leaves:
+        if len(s.shape) == 1:
+            out.append(jnp.zeros(s.shape, s.dtype))
+            continue
+        n = math.prod(s.shape)
+        fan_in = s.shape[0] * s.shape[1] * s.shape[2]
+        out.append((z[start : start + n].reshape(s.shape) / math.sqrt(fan_in)).astype(s.dtype))
+        start += n
+    return jax.tree.unflatten(treedef, out)
 
 
 def encode_features(params: Params, images: jax.Array) -> jax.Array:

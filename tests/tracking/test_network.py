@@ -14,7 +14,7 @@ torch = pytest.importorskip("torch", reason="PyTorch reference of the DROID netw
 import torch_droid as td  # noqa: E402
 
 from igslam_jax.tracking import network  # noqa: E402
-from igslam_jax.tracking.convert import convert_state_dict, expected_torch_shapes  # noqa: E402
+from igslam_jax.tracking.convert import check_params, convert_state_dict  # noqa: E402
 from igslam_jax.tracking.corr import corr_lookup, corr_pyramid  # noqa: E402
 from igslam_jax.tracking.upsample import convex_upsample  # noqa: E402
 
@@ -146,11 +146,9 @@ def test_invalid_edges_are_inert():
 def test_update_is_differentiable_in_motion(x64):
     # tiny problem, random flax params, float64: the gradient agrees with a central difference
     rng = np.random.default_rng(1)
-    sd = {
-        k: rng.normal(size=shape) / np.sqrt(np.prod(shape[1:]) if len(shape) > 1 else 10.0)
-        for k, shape in expected_torch_shapes().items()
-    }
-    params = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), convert_state_dict(sd))
+    params = network.init_params(jax.random.key(1))
+    check_params(params, "init_params")
+    params = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), params)
     e, h, w = 2, 4, 6
     net, inp = (rng.normal(size=(e, h, w, 128)) for _ in range(2))
     corr = rng.normal(size=(e, h, w, 196))
