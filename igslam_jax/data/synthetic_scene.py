@@ -179,7 +179,7 @@ class Box:
     """A box with yaw about z; `inside=True` is the room (rays start inside and hit its walls).
 
     Faces 2k (-axis k) and 2k + 1 (+axis k), k = 0, 1, 2 in the box frame. uv on a face of axis
-    k are the two other box coordinates (metres from the centre; z last for walls).
+    k are the two other box coordinates (metres from the centre; -z last on vertical faces).
     """
 
     center: onp.ndarray  # (3,)
@@ -217,7 +217,10 @@ class Box:
     def surface(self, p: onp.ndarray, face: int) -> tuple[onp.ndarray, onp.ndarray]:
         q = (p - self.center) @ self.rot
         axis, sign = face // 2, 1.0 if face % 2 else -1.0
+        # texture rows run downwards: v = -z on vertical faces keeps photos upright
         uv = q[:, [1, 2]] if axis == 0 else q[:, [0, 2]] if axis == 1 else q[:, [0, 1]]
+        if axis < 2:
+            uv[:, 1] *= -1.0
         normal = self.rot[:, axis] * (-sign if self.inside else sign)
         return uv, onp.broadcast_to(normal, p.shape)
 
@@ -254,7 +257,7 @@ class Sphere:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Cylinder:
-    """An upright capped cylinder. Faces: 0 side (uv = (r * angle, z)), 1 bottom, 2 top cap."""
+    """An upright capped cylinder. Faces: 0 side (uv = (r * angle, -z)), 1 bottom, 2 top cap."""
 
     center: onp.ndarray  # (2,) x, y of the axis
     radius: float
@@ -295,7 +298,7 @@ class Cylinder:
         q[:, :2] -= self.center
         if face == 0:
             n = onp.concatenate([q[:, :2] / self.radius, onp.zeros((len(p), 1))], axis=1)
-            uv = onp.stack([self.radius * onp.arctan2(q[:, 1], q[:, 0]), q[:, 2]], axis=1)
+            uv = onp.stack([self.radius * onp.arctan2(q[:, 1], q[:, 0]), -q[:, 2]], axis=1)
             return uv, n
         n = onp.array([0.0, 0.0, -1.0 if face == 1 else 1.0])
         return q[:, :2], onp.broadcast_to(n, p.shape)

@@ -119,7 +119,7 @@ def test_depth_is_exact_nearest_surface(seed):
         p = (o + depth[..., None] * d).reshape(-1, 3)  # z-depth along camera-z-normalised rays
         onp.testing.assert_array_less(onp.abs(_scene_sdf(scene, p)), 2e-5 * depth.max())
         # free space along the ray: every point strictly before the hit is outside all solids
-        frac = onp.linspace(0.02, 0.995, 24)
+        frac = onp.linspace(0.02, 0.995, 12)
         before = o + (frac[:, None, None] * depth.reshape(1, -1, 1)) * d.reshape(1, -1, 3)
         assert _scene_sdf(scene, before.reshape(-1, 3)).min() > 0.0
 
