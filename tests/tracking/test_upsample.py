@@ -44,17 +44,18 @@ def test_convex_upsample_channels_last_equals_per_channel():
     rng = np.random.default_rng(1)
     x = rng.normal(size=(4, 6, 3)).astype(np.float32)
     mask = rng.normal(size=(4, 6, 576)).astype(np.float32)
-    got = np.asarray(convex_upsample(x, mask))
+    up = jax.jit(convex_upsample)
+    got = np.asarray(up(x, mask))
     assert got.shape == (32, 48, 3)
     for c in range(3):
-        np.testing.assert_allclose(got[..., c], convex_upsample(x[..., c], mask), atol=1e-6)
+        np.testing.assert_allclose(got[..., c], up(x[..., c], mask), atol=1e-6)
 
 
 def test_convex_upsample_constant_interior_and_zero_border():
     # A constant map stays constant away from the border; the border darkens (zero padding).
     x = np.full((4, 5), 2.0, np.float32)
     mask = np.zeros((4, 5, 576), np.float32)
-    got = np.asarray(convex_upsample(x, mask))
+    got = np.asarray(jax.jit(convex_upsample)(x, mask))
     np.testing.assert_allclose(got[8:24, 8:32], 2.0, rtol=1e-6)
     np.testing.assert_allclose(got[0, 0], 2.0 * 4 / 9, rtol=1e-6)
 
@@ -63,7 +64,7 @@ def test_bilinear_upsample_grid_convention():
     rng = np.random.default_rng(2)
     f, h, w = 8, 3, 4
     x = rng.normal(size=(h, w)).astype(np.float32)
-    got = np.asarray(bilinear_upsample(x, f))
+    got = np.asarray(jax.jit(bilinear_upsample, static_argnums=1)(x, f))
     assert got.shape == (h * f, w * f)
     # coarse pixel (u, v) sits at full pixel (f·u, f·v)
     np.testing.assert_allclose(got[::f, ::f], x, rtol=1e-6)
