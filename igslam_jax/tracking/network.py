@@ -9,6 +9,10 @@ it) with this layout, mirroring the `droid.pth` keys (`.<index>` becomes `_<inde
 
 The functional boundary is `encode_features`, `encode_context` and `apply_update`; all three are
 jittable with static shapes and differentiable in every input and in the params.
+
+Precision: everything runs in the dtype of the inputs and params (float32 as converted). The
+PyTorch parity tests (1e-4 relative) run on CPU; on GPUs XLA may use TF32 for float32 convs
+unless `jax.default_matmul_precision("highest")` is set.
 """
 
 from __future__ import annotations
