@@ -160,3 +160,34 @@ def render_frames(
         cols.append(onp.clip(onp.asarray(out.colors), 0.0, 1.0))
         deps.append(onp.asarray(out.depths))
     return onp.stack(cols), onp.stack(deps)
+
+
+def evaluate_map(
+    state: MapperState,
+    images: onp.ndarray,
+    depths: onp.ndarray,
+    viewmats: onp.ndarray,
+    intrinsics: onp.ndarray,
+    cfg: MappingConfig,
+) -> dict[str, float]:
+    """Mean PSNR (GT > 0) and depth L1 (cm, IG-SLAM's per-frame scale) over the given frames.
+
+    Args:
+      images: (N, H, W, 3) ground truth; depths: (N, H, W) GT depth (0 = missing);
+      viewmats: (N, 4, 4) world -> camera; intrinsics: (4,).
+    """
+    from igslam_jax.eval.depth import depth_l1_cm
+    from igslam_jax.eval.image_metrics import psnr
+
+    h, w = images.shape[1:3]
+    cols, deps = render_frames(state, viewmats, intrinsics, cfg, h, w)
+    p = [float(psnr(jnp.asarray(c), jnp.asarray(g))) for c, g in zip(cols, images, strict=True)]
+    d = [
+        float(depth_l1_cm(jnp.asarray(r), jnp.asarray(g)))
+        for r, g in zip(deps, depths, strict=True)
+    ]
+    return {
+        "psnr": float(onp.mean(p)),
+        "depth_l1_cm": float(onp.mean(d)),
+        "num_eval_frames": len(p),
+    }
