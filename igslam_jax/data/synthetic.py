@@ -8,9 +8,9 @@ rendered at the raw size and resized: the geometry is the same as the loaders' r
 and the ground-truth depth stays exact. (The DROID-family intrinsics scaling has no half-pixel
 correction, so a raw frame resized by a loader sits a fraction of a pixel away from its scaled
 intrinsics; frames rendered here match `intrinsics_out()` exactly.) Rendered frames are kept in memory and, unless disabled,
-on disk under `~/.cache/igslam_jax/synthetic/` (keyed by a hash of the renderer's source, seed,
-size, intrinsics and path sampling; set `IGSLAM_JAX_SYNTHETIC_CACHE` to another folder, or to
-an empty string to disable).
+on disk under `~/.cache/igslam_jax/synthetic/` (keyed by a hash of the renderer's source, the
+library versions, seed, fps, size and intrinsics; set `IGSLAM_JAX_SYNTHETIC_CACHE` to another
+folder, or to an empty string to disable).
 
 `write_synthetic(out, fmt, cfg)` renders the raw camera (camera.H x W, fx, fy, cx, cy; any
 `distortion` is ignored, the images are ideal pinhole) and writes it in the real layout
@@ -75,7 +75,6 @@ class _View:
     """What a rendered frame depends on (besides its pose index)."""
 
     seed: int
-    num_frames: int
     fps: float
     width: int
     height: int
@@ -95,6 +94,10 @@ class SyntheticDataset:
     Shapes:
         timestamps: (N,) float64 seconds (index / fps); gt_poses: (N, 4, 4) float64
         camera-to-world. Frames: image (H_out, W_out, 3) float32, gt_depth (H_out, W_out) float32.
+
+    Args:
+        cfg: `data.synthetic` (seed, num_frames, fps), `data` clipping, `camera` working geometry.
+        cache_dir: on-disk frame cache folder; "default" = `default_cache_dir()`, None = none.
     """
 
     def __init__(self, cfg: SlamConfig, *, cache_dir: str | os.PathLike | None = "default"):
@@ -114,7 +117,7 @@ class SyntheticDataset:
         cam = cfg.camera
         intr = tuple(float(v) for v in cam.intrinsics_out())
         self._intrinsics = onp.asarray(intr, onp.float64)
-        self._view = _View(syn.seed, syn.num_frames, float(syn.fps), cam.W_out, cam.H_out, intr)
+        self._view = _View(syn.seed, float(syn.fps), cam.W_out, cam.H_out, intr)
         cache_dir = default_cache_dir() if cache_dir == "default" else cache_dir
         self._disk = None if cache_dir is None else Path(cache_dir) / self._view.digest()
         frame_bytes = cam.W_out * cam.H_out * 16
@@ -140,8 +143,8 @@ class SyntheticDataset:
         if path is not None and path.is_file():
             with contextlib.suppress(OSError, ValueError, KeyError), onp.load(path) as z:
                 rgb, depth = z["rgb"], z["depth"]
-        if rgb is None:
-            v = self._view
+        v = self._view
+        if rgb is None or rgb.shape != (v.height, v.width, 3) or depth.shape != rgb.shape[:2]:
             rgb, depth = self.scene.render(self._gt[i], v.intrinsics, v.width, v.height)
             if path is not None:
                 _save_npz(path, rgb=rgb, depth=depth)
