@@ -7,8 +7,8 @@ directly at the working resolution (camera.H_out x W_out) with `camera.intrinsic
 rendered at the raw size and resized: the geometry is the same as the loaders' resize + crop rule
 and the ground-truth depth stays exact. (The DROID-family intrinsics scaling has no half-pixel
 correction, so a raw frame resized by a loader sits a fraction of a pixel away from its scaled
-intrinsics; frames rendered here match `intrinsics_out()` exactly.) Rendered frames are kept in memory and, unless disabled,
-on disk under `~/.cache/igslam_jax/synthetic/` (keyed by a hash of the renderer's source, the
+intrinsics; frames rendered here match `intrinsics_out()` exactly.) Rendered frames are kept in
+memory and, unless disabled, on disk under `~/.cache/igslam_jax/synthetic/` (keyed by a hash of the renderer's source, the
 library versions, seed, fps, size and intrinsics; set `IGSLAM_JAX_SYNTHETIC_CACHE` to another
 folder, or to an empty string to disable).
 

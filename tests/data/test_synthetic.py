@@ -405,7 +405,7 @@ def test_synth_command(tmp_path, capsys):
 
 @pytest.mark.parametrize("fmt, fps", [("tum", 30.0), ("tum", 60.0), ("replica", 30.0)])
 def test_round_trip_through_reader(tmp_path, fmt, fps):
-    """write_synthetic -> igslam.yaml -> the dataset's own reader: same frames, poses, intrinsics."""
+    """write_synthetic -> igslam.yaml -> the dataset's reader: same frames, poses, intrinsics."""
     cfg = _small_cfg(
         "camera.H_out=48",
         "camera.W_out=64",
