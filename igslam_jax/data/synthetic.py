@@ -8,9 +8,9 @@ rendered at the raw size and resized: the geometry is the same as the loaders' r
 and the ground-truth depth stays exact. (The DROID-family intrinsics scaling has no half-pixel
 correction, so a raw frame resized by a loader sits a fraction of a pixel away from its scaled
 intrinsics; frames rendered here match `intrinsics_out()` exactly.) Rendered frames are kept in
-memory and, unless disabled, on disk under `~/.cache/igslam_jax/synthetic/` (keyed by a hash of the renderer's source, the
-library versions, seed, fps, size and intrinsics; set `IGSLAM_JAX_SYNTHETIC_CACHE` to another
-folder, or to an empty string to disable).
+memory and, unless disabled, on disk under `~/.cache/igslam_jax/synthetic/` (keyed by a hash of
+the renderer's source, the library versions, seed, fps, size and intrinsics; set
+`IGSLAM_JAX_SYNTHETIC_CACHE` to another folder, or to an empty string to disable).
 
 `write_synthetic(out, fmt, cfg)` renders the raw camera (camera.H x W, fx, fy, cx, cy; any
 `distortion` is ignored, the images are ideal pinhole) and writes it in the real layout
