@@ -55,9 +55,11 @@ def test_gradients_match_finite_differences(x64):
     coords = jnp.asarray(rng.uniform(0, 100, size=(5, 2)))
     disps = jnp.asarray(rng.uniform(0.2, 2.0, size=(5,)))
     intr = jnp.asarray(INTR)
-    check_grads(camera.project, (X, intr), order=1, modes=("fwd", "rev"))
-    check_grads(camera.unproject, (coords, disps, intr), order=1, modes=("fwd", "rev"))
-    check_grads(camera.unproject_points, (coords, 1.0 / disps, intr), order=1, modes=("fwd", "rev"))
+    check_grads(jax.jit(camera.project), (X, intr), order=1, modes=("fwd", "rev"))
+    check_grads(jax.jit(camera.unproject), (coords, disps, intr), order=1, modes=("fwd", "rev"))
+    check_grads(
+        jax.jit(camera.unproject_points), (coords, 1.0 / disps, intr), order=1, modes=("fwd", "rev")
+    )
 
 
 @pytest.mark.parametrize(

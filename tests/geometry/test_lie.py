@@ -175,19 +175,20 @@ def test_gradients_finite_and_correct_at_zero(x64):
     p, _ = _random_poses(11, 3)
     zero = jnp.zeros((3, 6))
 
+    @jax.jit
     def f(xi):
         return lie.log(lie.retract_left(p, xi))
 
     for jac in (jax.jacfwd, jax.jacrev):
-        J = jac(f)(zero)
+        J = jax.jit(jac(f))(zero)
         assert np.all(np.isfinite(J))
     g = jax.grad(lambda xi: jnp.sum(lie.exp(xi) ** 2))(zero)
     assert np.all(np.isfinite(g))
-    # Finite differences (central), float64, around θ = 0 and a generic point.
-    check_grads(lambda xi: lie.exp(xi), (zero,), order=1, modes=("fwd", "rev"))
+    # Finite differences (central), float64, around θ = 0 (f: retraction of generic poses).
+    check_grads(jax.jit(lie.exp), (zero,), order=1, modes=("fwd", "rev"))
     check_grads(f, (zero,), order=1, modes=("fwd", "rev"))
     check_grads(
-        lambda q: lie.log(q), (lie.identity_poses(2, jnp.float64),), order=1, modes=("fwd", "rev")
+        jax.jit(lie.log), (lie.identity_poses(2, jnp.float64),), order=1, modes=("fwd", "rev")
     )
     # Interpolating between equal poses goes through log(identity): still finite.
     J = jax.jacrev(lambda q: lie.interpolate(q, p, jnp.full(3, 0.4)))(p)
