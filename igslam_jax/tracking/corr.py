@@ -15,13 +15,22 @@ import jax.numpy as jnp
 Pyramid = tuple[jax.Array, ...]
 
 
+def avg_pool2(fmap: jax.Array) -> jax.Array:
+    """2×2 average pool with stride 2 (floor): (E, h, w, C) -> (E, h//2, w//2, C)."""
+    e, h, w, c = fmap.shape
+    h2, w2 = h // 2, w // 2
+    return fmap[:, : 2 * h2, : 2 * w2].reshape(e, h2, 2, w2, 2, c).mean(axis=(2, 4))
+
+
 def corr_pyramid(
     fmap1: jax.Array, fmap2: jax.Array, levels: int = 4, scale: float = 1.0 / 16.0
 ) -> Pyramid:
     """Correlation volume of every source pixel with every target pixel, and its pooled levels.
 
     Level 0 is `V(p, q) = scale·⟨fmap1(p), fmap2(q)⟩`; level l+1 is a 2×2 average pool with
-    stride 2 of level l over the target dims only (floor for odd sizes).
+    stride 2 of level l over the target dims only (floor for odd sizes). Pooling commutes with
+    the dot product, so level l is computed as the correlation with the 2^l-pooled `fmap2`
+    (cheaper than pooling the volume, same values up to float rounding).
 
     Args:
         fmap1: (E, h, w, C) source features.
@@ -32,13 +41,12 @@ def corr_pyramid(
     Returns:
         Tuple of `levels` arrays, level l of shape (E, h, w, h // 2^l, w // 2^l).
     """
-    vol = jnp.einsum("eyxc,euvc->eyxuv", fmap1, fmap2) * scale
-    out = [vol]
-    for _ in range(levels - 1):
-        e, h, w, hl, wl = vol.shape
-        hl2, wl2 = hl // 2, wl // 2
-        vol = vol[..., : 2 * hl2, : 2 * wl2].reshape(e, h, w, hl2, 2, wl2, 2).mean(axis=(4, 6))
-        out.append(vol)
+    f1 = fmap1 * scale  # scaling the small operand, not the (h·w)² volume
+    out, f2 = [], fmap2
+    for lvl in range(levels):
+        if lvl:
+            f2 = avg_pool2(f2)
+        out.append(jnp.einsum("eyxc,euvc->eyxuv", f1, f2))
     return tuple(out)
 
 
@@ -116,13 +124,6 @@ def corr_lookup(pyramid: Pyramid, coords: jax.Array, radius: int = 3) -> jax.Arr
     return jnp.concatenate(
         [_lookup_level(vol, coords / 2**lvl, radius) for lvl, vol in enumerate(pyramid)], axis=-1
     )
-
-
-def avg_pool2(fmap: jax.Array) -> jax.Array:
-    """2×2 average pool with stride 2 (floor): (E, h, w, C) -> (E, h//2, w//2, C)."""
-    e, h, w, c = fmap.shape
-    h2, w2 = h // 2, w // 2
-    return fmap[:, : 2 * h2, : 2 * w2].reshape(e, h2, 2, w2, 2, c).mean(axis=(2, 4))
 
 
 def corr_lookup_onthefly(

@@ -55,8 +55,12 @@ def test_pyramid_levels_floor_odd_sizes():
     assert [v.shape for v in pyr] == [
         (1, 11, 13, h, w) for h, w in ((11, 13), (5, 6), (2, 3), (1, 1))
     ]
-    v2 = np.einsum("yxc,uvc->yxuv", f[0], _pool(f[0], 2)) / 16
-    np.testing.assert_allclose(pyr[2][0], v2, rtol=1e-5, atol=1e-6)
+    # DROID's definition: pool the full volume over the target dims, level by level
+    vol = np.einsum("yxc,uvc->yxuv", f[0], f[0]) / 16
+    for lvl in range(1, 4):
+        hl, wl = vol.shape[2] // 2, vol.shape[3] // 2
+        vol = vol[:, :, : 2 * hl, : 2 * wl].reshape(11, 13, hl, 2, wl, 2).mean(axis=(3, 5))
+        np.testing.assert_allclose(pyr[lvl][0], vol, rtol=1e-5, atol=1e-6)
 
 
 def test_lookup_matches_direct_dot_products_and_channel_order():
