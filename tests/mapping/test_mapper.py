@@ -8,6 +8,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from igslam_jax.config import HyperConfig, MappingConfig, stack_hypers
 from igslam_jax.mapping import gaussians as gs
@@ -18,7 +19,12 @@ from igslam_jax.mapping.mapper import (
     occlusion_prune,
 )
 from igslam_jax.mapping.render import render
-from igslam_jax.mapping.sequence import keyframe_data, map_sequence, map_sequence_batched
+from igslam_jax.mapping.sequence import (
+    evaluate_map,
+    keyframe_data,
+    map_sequence,
+    map_sequence_batched,
+)
 
 H, W = 24, 32
 K = np.array([28.0, 28.0, 15.5, 11.5], np.float32)
@@ -151,20 +157,36 @@ def test_occlusion_prune_removes_unseen_new_gaussians_only():
     np.testing.assert_array_equal(np.asarray(out2.gaussians.valid)[:4], [True] * 4)
 
 
+@pytest.mark.slow
 def test_vmapped_schedules_equal_separate_runs():
+    """Same numbers per schedule (1e-4 relative) from one vmapped run and separate runs.
+
+    Quaternions are left out of the parameter comparison: isotropic Gaussians have an exactly
+    zero rotation gradient, so what reaches Adam is float round-off, which eps = 1e-15 turns into
+    +-lr steps whose signs depend on the summation order (vmapped or not); they do not change
+    any render of an isotropic Gaussian, which the PSNR / depth comparison checks.
+    """
     kfs = _scene(n_kf=3)
     base = HyperConfig()
     cases = [(9.6e-4, 9.6e-4), (9.6e-4, 9.6e-6)]
     hs = [base.to_hyper(lr_means_init=a, lr_means_final=b, lr_tau=6.0) for a, b in cases]
     key = jax.random.PRNGKey(1)
     bm, bp = map_sequence_batched(CFG, stack_hypers(hs), kfs, key)
+    imgs, deps = np.asarray(kfs.images[:3]), np.asarray(kfs.depths[:3])
+    deps = np.where(np.isfinite(deps), deps, 0.0)
+    vms = np.asarray(kfs.viewmats[:3])
     for i, h in enumerate(hs):
         m, p = map_sequence(CFG, h, kfs, key)
         for batched, single in ((bm, m), (bp, p)):
-            gb = jax.tree_util.tree_map(lambda x, i=i: x[i], batched.gaussians)
-            np.testing.assert_array_equal(gb.valid, single.gaussians.valid)
-            for f in gs.TRAINABLE:
-                a, b = np.asarray(getattr(gb, f)), np.asarray(getattr(single.gaussians, f))
+            sb = jax.tree_util.tree_map(lambda x, i=i: x[i], batched)
+            np.testing.assert_array_equal(sb.gaussians.valid, single.gaussians.valid)
+            for f in ("means", "log_scales", "logit_opacities", "colors"):
+                a = np.asarray(getattr(sb.gaussians, f))
+                b = np.asarray(getattr(single.gaussians, f))
                 np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4 * np.abs(b).max())
+            ea = evaluate_map(sb, imgs, deps, vms, K, CFG)
+            eb = evaluate_map(single, imgs, deps, vms, K, CFG)
+            for k in ("psnr", "depth_l1_cm"):
+                np.testing.assert_allclose(ea[k], eb[k], rtol=1e-4)
     # the two schedules really differ
     assert not np.allclose(bp.gaussians.means[0], bp.gaussians.means[1])
