@@ -93,7 +93,7 @@ def convert_state_dict(state_dict: Mapping[str, Any], source: str = "state dict"
     """
     had_prefix = any(k.startswith(PREFIX) for k in state_dict)
     shown = (lambda k: PREFIX + k) if had_prefix else (lambda k: k)
-    arrays = {k.removeprefix(PREFIX): _to_numpy(v) for k, v in state_dict.items()}
+    arrays = {k.removeprefix(PREFIX): _to_numpy(v, f"{source}: {k}") for k, v in state_dict.items()}
     expected = expected_torch_shapes()
     missing = [shown(k) for k in expected if k not in arrays]
     unexpected = [shown(k) for k in arrays if k not in expected]
@@ -120,10 +120,14 @@ def convert_state_dict(state_dict: Mapping[str, Any], source: str = "state dict"
     return _nest(params)
 
 
-def _to_numpy(v: Any) -> np.ndarray:
+def _to_numpy(v: Any, where: str) -> np.ndarray:
+    """A tensor or array-like as float32 numpy; `where` names it in the error."""
     if hasattr(v, "detach"):  # a torch tensor
         v = v.detach().cpu().float().numpy()
-    return np.asarray(v, dtype=np.float32)
+    try:
+        return np.asarray(v, dtype=np.float32)
+    except (TypeError, ValueError):
+        raise UserError(f"{where} is a {type(v).__name__}, not a tensor") from None
 
 
 # --- reading a PyTorch checkpoint ------------------------------------------------------------
@@ -209,7 +213,7 @@ def read_torch_state_dict(path: str | os.PathLike) -> dict[str, np.ndarray]:
             raise UserError(f"{path}: cannot read checkpoint ({type(e).__name__}: {e})") from None
     if not isinstance(obj, Mapping):
         raise UserError(f"{path}: checkpoint holds a {type(obj).__name__}, expected a state dict")
-    return {str(k): _to_numpy(v) for k, v in obj.items()}
+    return {str(k): _to_numpy(v, f"{path}: {k}") for k, v in obj.items()}
 
 
 # --- orbax checkpoint of the converted params ------------------------------------------------

@@ -107,6 +107,10 @@ def test_missing_unexpected_and_misshaped_keys_are_named():
         UserError, match=r"module\.fnet\.layer2\.0\.conv1\.weight has shape \[64, 32, 5, 5\]"
     ):
         convert_state_dict(sd)
+    sd = _synthetic()
+    sd["module.cnet.conv1.bias"] = {"not": "a tensor"}
+    with pytest.raises(UserError, match=r"module\.cnet\.conv1\.bias is a dict, not a tensor"):
+        convert_state_dict(sd)
     sd = _synthetic(heads=4)
     with pytest.raises(UserError, match=r"update\.delta\.2\.weight has shape \[4, 128, 3, 3\]"):
         convert_state_dict(sd)
