@@ -1,0 +1,237 @@
+"""The weight-free update operator `matcher` (DESIGN §4, specs/matcher.md).
+
+Same interface as DROID's update operator: for every grid pixel of each edge (i → j) it returns a
+flow revision Δ (target = coords1 + Δ, 1/8-grid px) and a 2-channel confidence weight in [0, 1],
+and `matcher_damping` gives the damping η. No learned parameters. Two stages per edge:
+
+1. Correlation search (robust to large errors): the DROID-shaped correlation pyramid
+   (`corr.corr_pyramid`) of the normalised-patch descriptors of i and j (an NCC volume), searched
+   coarse to fine from `coords1`: at level l the 7×7 radius-3 lookup is taken around the current
+   estimate, and the estimate moves to the soft-argmax of the 3×3 neighbourhood of the peak.
+2. Lucas–Kanade refinement (sub-pixel precision): translational inverse-compositional LK of a
+   (2r+1)² window around each grid pixel (8u, 8v) of i, coarse to fine over the grayscale pyramid,
+   zero-mean (robust to brightness offsets), Gaussian-weighted window.
+
+Confidence = in-view mask · texture (smallest eigenvalue of the LK normal matrix) · photometric
+agreement (zero-mean NCC of the final window), optionally · forward–backward consistency (LK from
+the target back into i must land on the grid pixel). Both channels get the same weight.
+
+Static knobs (keyword arguments with defaults) are listed in `matcher_update`.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from igslam_jax.tracking.corr import corr_lookup, corr_pyramid
+from igslam_jax.tracking.matcher_features import (
+    GRID,
+    MatcherFeatures,
+    from_level,
+    matcher_features,
+    sample_windows,
+    to_level,
+)
+
+__all__ = ["MatcherFeatures", "matcher_damping", "matcher_features", "matcher_update"]
+
+SEARCH_TEMPERATURE = 0.05  # softmax temperature of the NCC soft-argmax
+SEARCH_MARGIN = 0.02  # NCC gain needed to prefer the search-seeded LK over LK from coords1
+TEXTURE_SCALE = 2e-4  # λ_min (per unit window weight, gray² / px²) of half confidence
+NCC_FLOOR = 0.5  # zero-mean NCC at or below which the photometric confidence is 0
+FB_SCALE = 1.0  # forward–backward error (full-res px) of confidence 1/e
+ETA_MIN, ETA_MAX = 1e-3, 1e-2  # damping range (DROID's η = 0.01·softplus(·) is of this size)
+_EPS = 1e-9
+
+
+def _search(feat_i: MatcherFeatures, feat_j: MatcherFeatures, coords: jax.Array) -> jax.Array:
+    """Coarse-to-fine correlation search of the grid pixels of i in j.
+
+    Level l correlates the level-l descriptors of i's grid pixels with those of j's level-l cells
+    (the shape of DROID's pooled pyramid level l), looks up the 7×7 radius-3 window around the
+    current estimate and moves it to the soft-argmax of the 3×3 neighbourhood of the peak.
+
+    Args:
+        feat_i, feat_j: features with a leading edge axis (desc (E, h, w, C), desc_cells level l
+            (E, ⌈h/2^l⌉, ⌈w/2^l⌉, C)).
+        coords: (E, h, w, 2) starting estimate (grid px).
+
+    Returns:
+        (E, h, w, 2) grid px.
+    """
+    offs = jnp.arange(-3, 4, dtype=coords.dtype)
+    ox, oy = jnp.meshgrid(offs, offs, indexing="ij")  # channel (ox+3)·7 + (oy+3)
+    ox, oy = ox.reshape(-1), oy.reshape(-1)
+    for lvl in reversed(range(len(feat_i.desc))):
+        vol = corr_pyramid(feat_i.desc[lvl], feat_j.desc_cells[lvl], levels=1, scale=1.0)
+        corr = corr_lookup(vol, to_level(coords, lvl), radius=3)  # (E, h, w, 49)
+        k = jnp.argmax(corr, axis=-1)
+        kx, ky = ox[k][..., None], oy[k][..., None]
+        near = (jnp.abs(ox - kx) <= 1) & (jnp.abs(oy - ky) <= 1)
+        prob = jax.nn.softmax(jnp.where(near, corr / SEARCH_TEMPERATURE, -jnp.inf), axis=-1)
+        step = jnp.stack([jnp.sum(prob * ox, -1), jnp.sum(prob * oy, -1)], -1)
+        coords = coords + 2**lvl * step
+    return coords
+
+
+def _window_weights(radius: int, dtype) -> jax.Array:
+    """Normalised Gaussian weights (P²,) of the P × P window, P = 2r+1, row-major (y, x)."""
+    o = jnp.arange(-radius, radius + 1, dtype=dtype)
+    sigma = 0.6 * radius + 0.5
+    g = jnp.exp(-0.5 * (o / sigma) ** 2)
+    wts = (g[:, None] * g[None, :]).reshape(-1)
+    return wts / wts.sum()
+
+
+def _lk_level(
+    img_i: jax.Array, img_j: jax.Array, src: jax.Array, dst: jax.Array, radius: int, iters: int
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Translational inverse-compositional LK on one pyramid level of one edge.
+
+    Args:
+        img_i, img_j: (H_l, W_l) source and target images.
+        src: (n, 2) template centres in i; dst: (n, 2) initial positions in j (level px).
+        radius: window half-size r (static); iters: Gauss–Newton iterations (static).
+
+    Returns:
+        dst (n, 2), normal matrix entries (n, 3) as (Hxx, Hxy, Hyy), zero-mean NCC (n,).
+    """
+    wts = _window_weights(radius, src.dtype)
+    p = 2 * radius + 1
+    t_ext = sample_windows(img_i, src, radius + 1)
+    tmpl = t_ext[:, 1:-1, 1:-1].reshape(-1, p * p)
+    gx = 0.5 * (t_ext[:, 1:-1, 2:] - t_ext[:, 1:-1, :-2]).reshape(-1, p * p)
+    gy = 0.5 * (t_ext[:, 2:, 1:-1] - t_ext[:, :-2, 1:-1]).reshape(-1, p * p)
+
+    def center(a):
+        return a - jnp.sum(a * wts, -1, keepdims=True)
+
+    tmpl, gx, gy = center(tmpl), center(gx), center(gy)
+    hxx, hxy, hyy = (jnp.sum(wts * a * b, -1) for a, b in ((gx, gx), (gx, gy), (gy, gy)))
+    det = hxx * hyy - hxy**2 + _EPS
+
+    def warped(d):
+        return center(sample_windows(img_j, d, radius).reshape(-1, p * p))
+
+    for _ in range(iters):
+        res = warped(dst) - tmpl
+        bx, by = jnp.sum(wts * gx * res, -1), jnp.sum(wts * gy * res, -1)
+        step = jnp.stack([hyy * bx - hxy * by, hxx * by - hxy * bx], -1) / det[:, None]
+        dst = dst - jnp.clip(step, -radius / 2, radius / 2)
+    img = warped(dst)
+    num = jnp.sum(wts * img * tmpl, -1)
+    ncc = num / jnp.sqrt(jnp.sum(wts * img**2, -1) * jnp.sum(wts * tmpl**2, -1) + _EPS)
+    return dst, jnp.stack([hxx, hxy, hyy], -1), ncc
+
+
+def _lk(
+    gray_i: tuple[jax.Array, ...],
+    gray_j: tuple[jax.Array, ...],
+    src: jax.Array,
+    dst: jax.Array,
+    radius: int,
+    iters: int,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Coarse-to-fine LK of one edge over all pyramid levels; positions in full-res px.
+
+    Args:
+        gray_i, gray_j: pyramids, level l (H / 2^l, W / 2^l).
+        src, dst: (n, 2) full-res template centres in i and initial positions in j.
+
+    Returns:
+        dst (n, 2) full-res px, level-0 normal matrix (n, 3), level-0 NCC (n,).
+    """
+    for lvl in reversed(range(len(gray_i))):
+        d, hess, ncc = _lk_level(
+            gray_i[lvl], gray_j[lvl], to_level(src, lvl), to_level(dst, lvl), radius, iters
+        )
+        dst = from_level(d, lvl)
+    return dst, hess, ncc
+
+
+def matcher_update(
+    feat_i: MatcherFeatures,
+    feat_j: MatcherFeatures,
+    coords1: jax.Array,
+    valid: jax.Array,
+    *,
+    search: bool = False,
+    radius: int = 5,
+    iters: int = 4,
+    forward_backward: bool = False,
+) -> tuple[jax.Array, jax.Array]:
+    """Flow revision and confidence of every grid pixel of each edge (i → j).
+
+    Args:
+        feat_i, feat_j: `MatcherFeatures` of the source and target frames with a leading edge
+            axis E (gray level l (E, H/2^l, W/2^l), desc (E, h, w, 49)).
+        coords1: (E, h, w, 2) current reprojection of the grid pixels of i into j (grid px).
+        valid: (E,) bool; invalid edges get Δ = 0 and weight 0 and do not affect the others.
+        search: static; also run LK from a coarse-to-fine correlation search (over the
+            features' search levels) and keep, per pixel, whichever result has the higher NCC
+            (doubles the LK cost).
+        radius: static; LK window half-size r (window (2r+1)² at every pyramid level).
+        iters: static; LK Gauss–Newton iterations per pyramid level.
+        forward_backward: static; also track each target back into i and down-weight pixels
+            whose round trip misses the grid pixel (doubles the LK cost).
+
+    Returns:
+        delta (E, h, w, 2) grid px (target = coords1 + delta) and weight (E, h, w, 2) in [0, 1]
+        (0 outside image j, on untextured or photometrically inconsistent windows).
+    """
+    e, h, w, _ = coords1.shape
+    hgt, wid = feat_j.gray[0].shape[-2:]
+    ok = valid[:, None, None, None] & jnp.isfinite(coords1)
+    safe = jnp.where(ok, coords1, 0.0)
+    lim = 2.0 * max(h, w)
+    start = jnp.clip(safe, -lim, 2 * lim)
+
+    gy, gx = jnp.meshgrid(jnp.arange(h), jnp.arange(w), indexing="ij")
+    src = GRID * jnp.stack([gx, gy], -1).reshape(-1, 2).astype(coords1.dtype)  # (n, 2) full-res
+    src = jnp.broadcast_to(src, (e, *src.shape))
+    track = jax.vmap(lambda gi, gj, s, d: _lk(gi, gj, s, d, radius, iters))
+    dst, hess, ncc = track(feat_i.gray, feat_j.gray, src, GRID * start.reshape(e, -1, 2))
+    if search:
+        # LK from the correlation-search estimate too; keep the photometrically better result.
+        found = _search(feat_i, feat_j, start)
+        dst_s, hess_s, ncc_s = track(feat_i.gray, feat_j.gray, src, GRID * found.reshape(e, -1, 2))
+        better = ncc_s > ncc + SEARCH_MARGIN
+        dst = jnp.where(better[..., None], dst_s, dst)
+        hess = jnp.where(better[..., None], hess_s, hess)
+        ncc = jnp.where(better, ncc_s, ncc)
+
+    hxx, hxy, hyy = hess[..., 0], hess[..., 1], hess[..., 2]
+    lam = 0.5 * (hxx + hyy - jnp.sqrt((hxx - hyy) ** 2 + 4 * hxy**2 + _EPS))
+    conf = lam / (lam + TEXTURE_SCALE)
+    conf = conf * jnp.clip((ncc - NCC_FLOOR) / (1 - NCC_FLOOR), 0.0, 1.0)
+    inside = (
+        (dst[..., 0] >= radius)
+        & (dst[..., 0] <= wid - 1 - radius)
+        & (dst[..., 1] >= radius)
+        & (dst[..., 1] <= hgt - 1 - radius)
+    )
+    conf = jnp.where(inside, conf, 0.0)
+    if forward_backward:
+        back, _, _ = track(feat_j.gray, feat_i.gray, dst, src)
+        err2 = jnp.sum((back - src) ** 2, -1)
+        conf = conf * jnp.exp(-err2 / FB_SCALE**2)
+
+    target = dst.reshape(e, h, w, 2) / GRID
+    keep = ok.all(-1, keepdims=True)
+    delta = jnp.where(keep, target - safe, 0.0)
+    weight = jnp.where(keep, jnp.repeat(conf.reshape(e, h, w, 1), 2, -1), 0.0)
+    return delta, weight
+
+
+def matcher_damping(weight: jax.Array) -> jax.Array:
+    """Confidence-derived damping η: ETA_MIN where fully confident, up to ETA_MAX at weight 0.
+
+    Args:
+        weight: (..., h, w, 2) matcher weights (e.g. averaged over the edges of a source frame).
+
+    Returns:
+        (..., h, w) η, to be used like DROID's (BA adds 0.2·η to the depth-block diagonal).
+    """
+    wbar = jnp.clip(jnp.mean(weight, -1), 0.0, 1.0)
+    return ETA_MIN + (ETA_MAX - ETA_MIN) * (1.0 - wbar)

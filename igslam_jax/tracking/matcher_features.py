@@ -1,0 +1,147 @@
+"""Training-free per-frame features of the weight-free matcher, and its image sampling.
+
+Coordinates: full-resolution pixel centres are integers; grid pixel (u, v) sits at full-resolution
+(8u, 8v) (DROID convention). Level l of the image pyramid is a 2×2 box pool of level l−1, so its
+pixel x_l sits at full-resolution X = 2^l·x_l + (2^l − 1)/2 (`to_level` / `from_level`).
+
+The correlation descriptor of search level l at full-resolution position X is the 7×7 lattice of
+a Gaussian-blurred (sigma 2·2^l px) copy of the gray image at offsets 4·2^l·(a, b), a, b ∈ {−3..3}
+(a 24·2^l px footprint), zero-mean and L2-normalised, so dot products are normalised
+cross-correlations. Grid pixels carry every level's descriptor (source side); level l's target
+side holds it at the centres of 2^l × 2^l cells of grid pixels, where the level-l correlation
+pyramid level of DROID puts its pooled targets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+GRID = 8  # full-resolution pixels per grid pixel
+DESC_RADIUS = 3  # descriptor lattice half-size (7×7 taps)
+DESC_STRIDE = 4  # full-resolution pixels between descriptor taps
+DESC_BLUR = 2.0  # Gaussian sigma (full-resolution px) of the descriptor image
+WINDOW_MARGIN = 16  # px outside the image where `sample_windows` is exact
+_DESC_FLOOR = 0.02  # contrast floor of the normalisation (flat patches correlate weakly)
+_LUMA = (0.299, 0.587, 0.114)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class MatcherFeatures:
+    """Per-frame precomputation (fixed shapes; a leading KF or edge axis may be added).
+
+    Shapes (image H × W, grid h = H/8, w = W/8, L pyramid levels):
+        gray: tuple of L arrays, level l of shape (H / 2^l, W / 2^l): grayscale pyramid.
+        desc: tuple of S arrays (h, w, 49): unit-norm descriptors of the grid pixels for search
+            level l (the source side of a correlation).
+        desc_cells: tuple of S arrays (⌈h / 2^l⌉, ⌈w / 2^l⌉, 49): the same descriptors at the
+            centres of the level-l cells of 2^l × 2^l grid pixels (the target side).
+    """
+
+    gray: tuple[jax.Array, ...]
+    desc: tuple[jax.Array, ...]
+    desc_cells: tuple[jax.Array, ...]
+
+
+def to_level(x: jax.Array, level: int) -> jax.Array:
+    """Full-resolution coordinates → pyramid level `level` coordinates (same shape)."""
+    return (x - (2**level - 1) / 2) / 2**level
+
+
+def from_level(x: jax.Array, level: int) -> jax.Array:
+    """Pyramid level `level` coordinates → full-resolution coordinates (same shape)."""
+    return x * 2**level + (2**level - 1) / 2
+
+
+def sample_windows(img: jax.Array, centers: jax.Array, radius: int) -> jax.Array:
+    """Bilinear samples of the (2r+1)² integer-offset window around each centre.
+
+    All taps of a window share the centre's fractional part, so each window is one
+    (2r+2)² slice of the edge-padded image and four fixed weights. Samples equal bilinear
+    interpolation with edge clamping; centres further than `WINDOW_MARGIN` px outside the image
+    are clamped to that band (their windows are out of view anyway).
+
+    Args:
+        img: (H, W) image.
+        centers: (n, 2) window centres (x, y) in pixels.
+        radius: static half-size r.
+
+    Returns:
+        (n, 2r+1, 2r+1) samples, [k, dy + r, dx + r] at centre k + (dx, dy); differentiable in
+        `img` and `centers`.
+    """
+    hgt, wid = img.shape
+    p = 2 * radius + 1
+    pad = radius + WINDOW_MARGIN + 1
+    padded = jnp.pad(img, pad, mode="edge")
+    cx = jnp.clip(centers[:, 0], -WINDOW_MARGIN, wid - 1.0 + WINDOW_MARGIN)
+    cy = jnp.clip(centers[:, 1], -WINDOW_MARGIN, hgt - 1.0 + WINDOW_MARGIN)
+    x0, y0 = jnp.floor(cx), jnp.floor(cy)
+    fx, fy = (cx - x0)[:, None, None], (cy - y0)[:, None, None]
+    start = jnp.stack([y0, x0], -1).astype(jnp.int32) + (pad - radius)
+    block = jax.vmap(lambda s: jax.lax.dynamic_slice(padded, s, (p + 1, p + 1)))(start)
+    return (1 - fy) * ((1 - fx) * block[:, :-1, :-1] + fx * block[:, :-1, 1:]) + fy * (
+        (1 - fx) * block[:, 1:, :-1] + fx * block[:, 1:, 1:]
+    )
+
+
+def _gaussian_blur(img: jax.Array, sigma: float) -> jax.Array:
+    """Separable Gaussian blur with edge padding; img (H, W) → (H, W)."""
+    r = int(3 * sigma + 0.5)
+    k = jnp.exp(-0.5 * (jnp.arange(-r, r + 1) / sigma) ** 2)
+    k = (k / k.sum()).astype(img.dtype)
+    pad = jnp.pad(img, r, mode="edge")
+    rows = jax.vmap(lambda row: jnp.convolve(row, k, mode="valid"))(pad)
+    return jax.vmap(lambda col: jnp.convolve(col, k, mode="valid"), in_axes=1, out_axes=1)(rows)
+
+
+def matcher_features(image: jax.Array, levels: int = 4, search_levels: int = 3) -> MatcherFeatures:
+    """Grayscale pyramid and correlation descriptors of one frame.
+
+    Args:
+        image: (H, W, 3) float32 RGB in [0, 1]; H and W multiples of 8.
+        levels: static number of grayscale pyramid levels (level 0 = full resolution, ≤ 4).
+        search_levels: static number of correlation search levels.
+
+    Returns:
+        `MatcherFeatures` (shapes in its docstring).
+    """
+    gray = image @ jnp.asarray(_LUMA, image.dtype)  # (H, W)
+    pyr = [gray]
+    for _ in range(levels - 1):
+        g = pyr[-1]
+        pyr.append(g.reshape(g.shape[0] // 2, 2, g.shape[1] // 2, 2).mean(axis=(1, 3)))
+
+    h, w = gray.shape[0] // GRID, gray.shape[1] // GRID
+    src, tgt = [], []
+    for lvl in range(search_levels):
+        blurred = _gaussian_blur(gray, DESC_BLUR * 2**lvl)
+        src.append(_descriptors(blurred, GRID * jnp.arange(h), GRID * jnp.arange(w), lvl))
+        ys = GRID * from_level(jnp.arange(-(-h // 2**lvl)), lvl)  # level-l cell centres
+        xs = GRID * from_level(jnp.arange(-(-w // 2**lvl)), lvl)
+        tgt.append(_descriptors(blurred, ys, xs, lvl))
+    return MatcherFeatures(gray=tuple(pyr), desc=tuple(src), desc_cells=tuple(tgt))
+
+
+def _descriptors(blurred: jax.Array, ys: jax.Array, xs: jax.Array, level: int) -> jax.Array:
+    """Unit-norm 7×7 lattice descriptors of search level `level` at integer positions.
+
+    Args:
+        blurred: (H, W) image blurred for this level.
+        ys: (m,) and xs: (n,) integer-valued full-res row / column positions.
+
+    Returns:
+        (m, n, 49) descriptors (lattice stride DESC_STRIDE·2^level, edge-clamped).
+    """
+    taps = jnp.arange(-DESC_RADIUS, DESC_RADIUS + 1) * DESC_STRIDE * 2**level
+    yy = jnp.clip(ys.astype(jnp.int32)[:, None] + taps, 0, blurred.shape[0] - 1)
+    xx = jnp.clip(xs.astype(jnp.int32)[:, None] + taps, 0, blurred.shape[1] - 1)
+    patch = blurred[yy[:, None, :, None], xx[None, :, None, :]]  # (m, n, 7, 7)
+    patch = patch.reshape(*patch.shape[:2], -1)
+    patch = patch - patch.mean(-1, keepdims=True)
+    c = patch.shape[-1]
+    norm = jnp.sqrt(jnp.sum(patch**2, -1, keepdims=True) + c * _DESC_FLOOR**2)
+    return patch / norm
