@@ -18,6 +18,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "igslam_jax.commands.synth",
         "write the built-in synthetic scene in a dataset layout",
     ),
+    "convert-weights": (
+        "igslam_jax.commands.convert_weights",
+        "convert DROID droid.pth weights to an orbax flax checkpoint",
+    ),
     "ate": (
         "igslam_jax.commands.ate",
         "ATE RMSE (m) between a ground-truth and an estimated trajectory",
