@@ -6,9 +6,10 @@
 Scene: a room seen from inside (back wall, floor, ceiling, two side walls, a sphere), Gaussians
 sampled at random pixels on the visible surface, thin along the view ray, screen sigma
 lognormal around 1.5 px, opacity sigmoid(N(1, 1)), random colours. The floor is
-    pairs x 256 px x flops per (pixel, Gaussian) / matmul GFLOP/s measured in the same run,
+    pairs x BLOCK² px x flops per (pixel, Gaussian) / matmul GFLOP/s measured in the same run,
 where pairs = sum over tiles of min(covering Gaussians, K) (the useful work), and the flop count
 is FWD_FLOPS forward and FWD_FLOPS + BWD_FLOPS forward+backward (exp counted as one flop).
+The table counts compositing blocks (BLOCK x BLOCK pixels, render.BLOCK), K_TILE per block.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 from igslam_jax.mapping.binning import bin_gaussians
 from igslam_jax.mapping.gaussians import GaussianBuffer
 from igslam_jax.mapping.project import project_gaussians
-from igslam_jax.mapping.render import BACKENDS, render
+from igslam_jax.mapping.render import BACKENDS, BLOCK, render
 
 # Forward, per (pixel, candidate): dx, dy 2; power 7; exp 1; o*g, min 2; two threshold compares 2;
 # T(1-a) 2; keep compare 1; w 1; colour+depth accumulate 8; T select 1  -> 27.
@@ -107,14 +108,22 @@ def bench(n, width, height, k_tile, backend, runs):
     grad = jax.jit(jax.grad(loss, argnums=(0, 1, 2, 3, 4)))
     out = fwd(buf)
 
+    proj = project_gaussians(buf, viewmat, intr, width=width, height=height, near=0.01)
     bins = jax.jit(
-        lambda m, r, z: bin_gaussians(
-            m, r, z, width=width, height=height, tile=16, k_tile=k_tile, max_pairs=4 * n + 1
+        lambda p: bin_gaussians(
+            p.means2d,
+            p.radii,
+            p.depths,
+            p.extents,
+            width=width,
+            height=height,
+            tile=16,
+            block=BLOCK,
+            k_tile=k_tile,
+            max_pairs=64 * n,
         )
     )
-
-    proj = project_gaussians(buf, viewmat, intr, width=width, height=height, near=0.01)
-    counts = np.asarray(bins(proj.means2d, proj.radii, proj.depths).counts)
+    counts = np.asarray(bins(proj).counts)
     t_fwd, c_fwd = _times(lambda: fwd(buf), runs)
     t_bwd, c_bwd = _times(lambda: grad(*args), runs)
     return dict(
@@ -145,8 +154,8 @@ def main() -> None:
         width, height, n = (int(s) for s in size.split("x"))
         gf = matmul_gflops(args.runs)  # measured next to each size: the machine is shared
         r = bench(n, width, height, args.k_tile, args.backend, args.runs)
-        floor_f = r["pairs"] * 256 * FWD_FLOPS / (gf * 1e9)
-        floor_b = r["pairs"] * 256 * (FWD_FLOPS + BWD_FLOPS) / (gf * 1e9)
+        floor_f = r["pairs"] * BLOCK**2 * FWD_FLOPS / (gf * 1e9)
+        floor_b = r["pairs"] * BLOCK**2 * (FWD_FLOPS + BWD_FLOPS) / (gf * 1e9)
         rows.append((size, r, gf, floor_f, floor_b))
 
     print(
@@ -154,14 +163,14 @@ def main() -> None:
         f"fwd+bwd {FWD_FLOPS + BWD_FLOPS}"
     )
     head = (
-        f"{'W x H x N':>18} {'visible':>8} {'tiles':>5} {'pairs<=K':>9} {'all pairs':>9} "
-        f"{'max/tile':>8} {'overflow':>8} {'GFLOP/s':>7} | {'fwd ms':>7} {'cpu ms':>7} "
+        f"{'W x H x N':>18} {'visible':>8} {'blocks':>6} {'pairs<=K':>9} {'all pairs':>9} "
+        f"{'max/blk':>8} {'overflow':>8} {'GFLOP/s':>7} | {'fwd ms':>7} {'cpu ms':>7} "
         f"{'floor':>6} {'ratio':>6} | {'f+b ms':>7} {'cpu ms':>7} {'floor':>6} {'ratio':>6}"
     )
     print(head)
     for size, r, gf, floor_f, floor_b in rows:
         print(
-            f"{size:>18} {r['visible']:>8} {r['tiles']:>5} {r['pairs']:>9} {r['all_pairs']:>9} "
+            f"{size:>18} {r['visible']:>8} {r['tiles']:>6} {r['pairs']:>9} {r['all_pairs']:>9} "
             f"{r['max_count']:>8} {r['overflow']:>8} {gf:>7.0f} | {r['t_fwd'] * 1e3:>7.1f} "
             f"{r['c_fwd'] * 1e3:>7.1f} {floor_f * 1e3:>6.1f} {r['t_fwd'] / floor_f:>6.1f} | "
             f"{r['t_bwd'] * 1e3:>7.1f} {r['c_bwd'] * 1e3:>7.1f} {floor_b * 1e3:>6.1f} "

@@ -10,11 +10,14 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from igslam_jax.mapping.gaussians import GaussianBuffer
 
 DILATION = 0.3  # added to the 2D covariance diagonal ("every Gaussian covers >= 1 pixel")
 GUARD_BAND = 1.3  # x/z, y/z are clamped to GUARD_BAND * tan(fov/2) inside the EWA Jacobian
+ALPHA_MIN = 1.0 / 255.0  # compositing skips alpha below this
+EXTENT_MARGIN = 1.001  # relative safety margin on the alpha >= 1/255 box (float32 rounding)
 
 
 @jax.tree_util.register_dataclass
@@ -29,6 +32,7 @@ class Projection:
     depths: jax.Array  # (G,) camera-space z
     opacities: jax.Array  # (G,) sigmoid(logit) * visible
     radii: jax.Array  # (G,) int32 ceil(3 sqrt(lambda_max)); 0 = culled
+    extents: jax.Array  # (G, 2) half sizes of the box where alpha >= 1/255 is possible; -1: nowhere
 
 
 def quat_to_rotmat(quats: jax.Array) -> jax.Array:
@@ -99,9 +103,19 @@ def project_gaussians(
 
     mid = 0.5 * (a + c)
     lam = mid + jnp.sqrt(jnp.maximum(0.1, mid * mid - det))
-    radii = jnp.ceil(3.0 * jnp.sqrt(jax.lax.stop_gradient(lam)))
+    radii = jnp.ceil(3.0 * jnp.sqrt(lax.stop_gradient(lam)))
     radii = jnp.where(visible, radii, 0.0).astype(jnp.int32)
 
     means2d = jnp.stack([fx * x / z_safe + cx, fy * y / z_safe + cy], -1)
     opacities = jax.nn.sigmoid(gaussians.logit_opacities) * visible
-    return Projection(means2d=means2d, conics=conics, depths=z, opacities=opacities, radii=radii)
+    # o exp(power) >= 1/255  <=>  d^T conic d <= 2 ln(255 o): box half sizes sqrt(2 ln(255 o) Sigma_ii).
+    level = 2.0 * jnp.log(jnp.maximum(lax.stop_gradient(opacities) / ALPHA_MIN, 1.0))
+    extents = EXTENT_MARGIN * jnp.sqrt(level[:, None] * lax.stop_gradient(jnp.stack([a, c], -1)))
+    return Projection(
+        means2d=means2d,
+        conics=conics,
+        depths=z,
+        opacities=opacities,
+        radii=radii,
+        extents=jnp.where((visible & (opacities >= ALPHA_MIN))[:, None], extents, -1.0),
+    )

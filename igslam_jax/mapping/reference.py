@@ -1,6 +1,6 @@
 """Pure-jnp tile compositor (the `reference` backend; specs/mapping.md 2.5, 3.1, 4.3).
 
-Groups of TILE_GROUP tiles are composited together (`lax.map` over groups), one `lax.scan` step
+Groups of tiles (GROUP_PIXELS pixels) are composited together (`lax.map` over groups), one `lax.scan` step
 per candidate slot k (front to back), each step updating the (tiles, 256) per-pixel state exactly
 as Inria's per-pixel loop does: alpha = min(0.99, o exp(power)); skip if power > 0 or
 alpha < 1/255; stop (without compositing) once T (1 - alpha) < 1e-4. Only per-pixel state lives
@@ -27,7 +27,7 @@ ALPHA_MAX = 0.99
 ALPHA_MIN = 1.0 / 255.0
 T_MIN = 1e-4
 N_FEATS = 10
-TILE_GROUP = 32  # tiles composited together per scan; keeps the per-step state in cache
+GROUP_PIXELS = 8192  # pixels composited together per scan; keeps the per-step state in cache
 
 
 def _alpha(f: jax.Array, valid: jax.Array, px: jax.Array, py: jax.Array):
@@ -169,10 +169,10 @@ composite.defvjp(_composite_fwd, _composite_bwd)
 
 
 def composite_tiles(feats, valid, pix, inside, *, autodiff: bool = False):
-    """`composite` (or `composite_autodiff`) over groups of TILE_GROUP tiles; same shapes."""
+    """`composite` (or `composite_autodiff`) over groups of GROUP_PIXELS pixels; same shapes."""
     fn = composite_autodiff if autodiff else composite
     n_t = feats.shape[0]
-    group = min(TILE_GROUP, n_t)
+    group = max(1, min(GROUP_PIXELS // pix.shape[1], n_t))
     n_g = -(-n_t // group)
     pad = n_g * group - n_t
 

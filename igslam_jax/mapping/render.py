@@ -1,8 +1,10 @@
 """Public rasterizer API: `render(gaussians, viewmat, intrinsics, ...) -> RenderOutput`.
 
 Inria / MonoGS semantics (specs/mapping.md 2): black background, unnormalised depth sum(w z),
-accumulated alpha, 16 x 16 tiles, per tile the `k_tile` nearest Gaussians (by camera z) whose
-3-sigma tile rectangle covers it.
+accumulated alpha, 16 x 16 tiles (Inria's 3-sigma tile rectangle decides which pixels a Gaussian
+may touch). Compositing runs on BLOCK x BLOCK pixel blocks, each over the `k_tile` nearest (by
+camera z) Gaussians that reach alpha >= 1/255 somewhere in it (exactly Inria's image whenever
+`overflow` is 0; see binning.py).
 
 Differentiability: colors, depths and alphas are differentiable w.r.t. every float field of the
 buffer (and the pose / intrinsics). `touched`, `radii` and `overflow` are integer-valued
@@ -26,6 +28,7 @@ from igslam_jax.mapping.gaussians import GaussianBuffer
 from igslam_jax.mapping.project import project_gaussians
 
 BACKENDS = ("reference", "reference_autodiff")
+BLOCK = 8  # compositing block side (pixels); divides `tile`
 
 
 @jax.tree_util.register_dataclass
@@ -39,11 +42,11 @@ class RenderOutput:
     touched: jax.Array  # (G_MAX,) float32 pixels each Gaussian was composited at
     radii: jax.Array  # (G_MAX,) int32 screen radius (0 = culled / invalid)
     means2d: jax.Array  # (G_MAX, 2) projected centres (u, v) in pixels (+ means2d_offset)
-    overflow: jax.Array  # () int32 tiles rendered with fewer candidates than cover them
+    overflow: jax.Array  # () int32 blocks rendered with fewer candidates than reach them
 
 
 def _tile_pixels(width: int, height: int, tile: int, dtype) -> tuple[jax.Array, jax.Array]:
-    """Pixel centres (n_tiles, tile², 2) of every tile and their in-image mask (n_tiles, tile²)."""
+    """Pixel centres (n_tiles, tile², 2) of every tile (or block) and their in-image mask."""
     gx, gy = tile_grid(width, height, tile)
     ty, tx = jnp.divmod(jnp.arange(gx * gy), gx)
     py, px = jnp.divmod(jnp.arange(tile * tile), tile)
@@ -88,7 +91,8 @@ def render(
         intrinsics: (4,) fx, fy, cx, cy at this width / height.
         width, height: image size (static).
         near: near plane; Gaussians with camera z <= near are culled (static).
-        k_tile: candidates per tile (static); tiles with more report in `overflow`.
+        k_tile: candidates per BLOCK x BLOCK block (static); blocks with more report in
+            `overflow` and keep the k_tile nearest.
         tile: tile side in pixels (static).
         backend: "reference" (pure jnp, custom backward scan) or "reference_autodiff" (same
             forward, plain autodiff: forward-mode capable, slower reverse mode); static.
@@ -101,19 +105,23 @@ def render(
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown render backend {backend!r}; expected one of {BACKENDS}")
+    if tile % BLOCK:
+        raise ValueError(f"tile {tile} must be a multiple of the compositing block {BLOCK}")
     g = gaussians.capacity
-    gx, gy = tile_grid(width, height, tile)
+    bx, by = tile_grid(width, height, BLOCK)
     if max_pairs is None:
-        max_pairs = default_max_pairs(g, gx * gy, k_tile)
+        max_pairs = default_max_pairs(g, bx * by, k_tile)
 
     proj = project_gaussians(gaussians, viewmat, intrinsics, width=width, height=height, near=near)
     bins = bin_gaussians(
         proj.means2d,
         proj.radii,
         proj.depths,
+        proj.extents,
         width=width,
         height=height,
         tile=tile,
+        block=BLOCK,
         k_tile=k_tile,
         max_pairs=max_pairs,
     )
@@ -130,7 +138,7 @@ def render(
         -1,
     )  # (G, F)
     cand = jnp.where(bins.mask[..., None], feats[bins.ids], 0.0)  # (n_tiles, K, F)
-    pix, inside = _tile_pixels(width, height, tile, feats.dtype)
+    pix, inside = _tile_pixels(width, height, BLOCK, feats.dtype)
     color, depth, alpha, touched = reference.composite_tiles(
         cand, bins.mask, pix, inside, autodiff=backend == "reference_autodiff"
     )
@@ -140,9 +148,9 @@ def render(
         .add(jnp.where(bins.mask, touched, 0).astype(jnp.float32))
     )
     return RenderOutput(
-        colors=_untile(color, width, height, tile),
-        depths=_untile(depth, width, height, tile),
-        alphas=_untile(alpha, width, height, tile),
+        colors=_untile(color, width, height, BLOCK),
+        depths=_untile(depth, width, height, BLOCK),
+        alphas=_untile(alpha, width, height, BLOCK),
         touched=touched,
         radii=bins.radii,
         means2d=means2d,

@@ -3,7 +3,8 @@
 Independent re-derivation of specs/mapping.md 2.3-2.5: per-Gaussian loop for the projection,
 global depth order, one sequential front-to-back loop over Gaussians (vectorised over pixels)
 with the Inria rules, and the "pixel's tile inside the Gaussian's tile rectangle" mask.
-Optionally keeps, per tile, only the `k_tile` nearest covering Gaussians.
+Optionally keeps, per 8 x 8 block, only the `k_tile` nearest Gaussians listed for it (tile
+rectangle covers the block and the block meets the box where alpha >= 1/255 is possible).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ def project(g, viewmat, intrinsics, width, height, near, tile=16):
         opacity=np.zeros(n),
         radius=np.zeros(n, np.int64),
         rect=np.zeros((n, 4), np.int64),
+        extent=np.full((n, 2), -1.0),
     )
     gx, gy = math.ceil(width / tile), math.ceil(height / tile)
     for i in range(n):
@@ -71,16 +73,33 @@ def project(g, viewmat, intrinsics, width, height, near, tile=16):
         out["opacity"][i] = 1 / (1 + math.exp(-float(g["logit_opacities"][i])))
         out["radius"][i] = r
         out["rect"][i] = x0, y0, x1, y1
+        if out["opacity"][i] >= 1 / 255:
+            level = 2 * math.log(255 * out["opacity"][i])
+            out["extent"][i] = 1.001 * np.sqrt(level * np.array([cov[0, 0], cov[1, 1]]))
     return out
 
 
-def tile_counts(p, width, height, tile=16):
-    """(Gy, Gx) number of visible Gaussians whose rectangle covers each tile."""
-    gx, gy = math.ceil(width / tile), math.ceil(height / tile)
-    cnt = np.zeros((gy, gx), np.int64)
+def listed(p, i, width, height, tile=16, block=8):
+    """(H, W) bool: Gaussian i is listed for the block of each pixel."""
+    ys, xs = np.mgrid[0:height, 0:width]
+    x0, y0, x1, y1 = p["rect"][i]
+    in_rect = (xs // tile >= x0) & (xs // tile < x1) & (ys // tile >= y0) & (ys // tile < y1)
+    if p["extent"][i, 0] < 0:
+        return np.zeros_like(in_rect)
+    (u, v), (ex, ey) = p["uv"][i] - 0.5, p["extent"][i]
+    bx, by = xs // block, ys // block
+    in_box = (bx >= math.floor((u - ex) / block)) & (bx <= math.floor((u + ex) / block))
+    in_box &= (by >= math.floor((v - ey) / block)) & (by <= math.floor((v + ey) / block))
+    return in_rect & in_box
+
+
+def block_counts(p, width, height, block=8):
+    """(By, Bx) number of visible Gaussians listed for each block."""
+    cnt = np.zeros((math.ceil(height / block), math.ceil(width / block)), np.int64)
     for i in np.nonzero(p["radius"] > 0)[0]:
-        x0, y0, x1, y1 = p["rect"][i]
-        cnt[y0:y1, x0:x1] += 1
+        hit = np.zeros((cnt.shape[0] * block, cnt.shape[1] * block), bool)
+        hit[:height, :width] = listed(p, i, width, height, block=block)
+        cnt += hit.reshape(cnt.shape[0], block, cnt.shape[1], block).any((1, 3))
     return cnt
 
 
@@ -95,15 +114,16 @@ def render(g, viewmat, intrinsics, width, height, near=0.01, tile=16, k_tile=Non
     done = np.zeros((height, width), bool)
     color = np.zeros((height, width, 3))
     depth = np.zeros((height, width))
-    seen = np.zeros((height, width), np.int64)  # covering Gaussians met so far (for k_tile)
+    seen = np.zeros((height, width), np.int64)  # Gaussians listed so far (for k_tile)
     touched = np.zeros(len(g["means"]))
     vis = np.nonzero(p["radius"] > 0)[0]
     for i in vis[np.argsort(p["z"][vis], kind="stable")]:
         x0, y0, x1, y1 = p["rect"][i]
         cover = (tx >= x0) & (tx < x1) & (ty >= y0) & (ty < y1)
         if k_tile is not None:
+            lst = listed(p, i, width, height, tile)
             cover &= seen < k_tile
-        seen += cover
+            seen += lst
         dx, dy = p["uv"][i, 0] - pcx, p["uv"][i, 1] - pcy
         qa, qb, qc = p["conic"][i]
         power = -0.5 * (qa * dx * dx + qc * dy * dy) - qb * dx * dy

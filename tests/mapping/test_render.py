@@ -9,8 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from bruteforce import block_counts
 from bruteforce import render as bruteforce_render
-from bruteforce import tile_counts
 from jax.test_util import check_grads
 
 from igslam_jax.mapping.gaussians import GaussianBuffer
@@ -159,7 +159,7 @@ def test_overflow_counts_and_keeps_nearest():
     fields = _scene(300, seed=5)
     out = _render(_buffer(fields), k_tile=8)
     color, depth, alpha, _, proj = _oracle(fields, k_tile=8)
-    counts = tile_counts(proj, W, H)
+    counts = block_counts(proj, W, H)
     assert int(out.overflow) == int((counts > 8).sum()) > 0
     np.testing.assert_allclose(out.colors, color, atol=1e-5)
     np.testing.assert_allclose(out.alphas, alpha, atol=1e-5)
