@@ -71,7 +71,15 @@ def main() -> None:
         ]
     )
     t0 = time.time()
-    mapped, post = map_sequence_batched(cfg.mapping, hypers, kfs, jax.random.PRNGKey(cfg.run.seed))
+
+    def log(slot, m):
+        print(
+            f"keyframe {slot}: {time.time() - t0:.0f} s, Gaussians {m['num_gaussians']}", flush=True
+        )
+
+    mapped, post = map_sequence_batched(
+        cfg.mapping, hypers, kfs, jax.random.PRNGKey(cfg.run.seed), on_cycle=log
+    )
     jax.block_until_ready(post)
     wall = time.time() - t0
 

@@ -106,7 +106,7 @@ def map_sequence(
 
 
 def map_sequence_batched(
-    cfg: MappingConfig, hypers: Hyper, kfs: KeyframeData, key: jax.Array
+    cfg: MappingConfig, hypers: Hyper, kfs: KeyframeData, key: jax.Array, *, on_cycle=None
 ) -> tuple[MapperState, MapperState]:
     """`map_sequence` for a batch of B `Hyper` (leading axis) in one vmapped program.
 
@@ -114,6 +114,7 @@ def map_sequence_batched(
     result equals a separate `map_sequence` run with that `Hyper`. With several devices the
     batch axis is sharded over them (B must divide evenly; otherwise it stays on one device).
 
+    `on_cycle(slot, metrics)` as in `map_sequence` (metrics batched).
     Returns (batched state after mapping, batched state after post-processing).
     """
     cycle, post = _compiled(cfg, True)
@@ -126,7 +127,9 @@ def map_sequence_batched(
         spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
         state, hypers = jax.device_put((state, hypers), spec)
     for slot in range(int(kfs.valid.sum())):
-        state, _ = cycle(state, kfs, jnp.int32(slot), hypers)
+        state, metrics = cycle(state, kfs, jnp.int32(slot), hypers)
+        if on_cycle is not None:
+            on_cycle(slot, jax.device_get(metrics))
     mapped = jax.tree_util.tree_map(jnp.copy, state)
     return mapped, post(state, kfs, hypers)
 
