@@ -22,12 +22,13 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from igslam_jax.kernels import rasterize as pallas
 from igslam_jax.mapping import reference
-from igslam_jax.mapping.binning import bin_gaussians, default_max_pairs, tile_grid
+from igslam_jax.mapping.binning import bin_gaussians, default_max_pairs, sort_pairs, tile_grid
 from igslam_jax.mapping.gaussians import GaussianBuffer
 from igslam_jax.mapping.project import project_gaussians
 
-BACKENDS = ("reference", "reference_autodiff")
+BACKENDS = ("reference", "reference_autodiff", "pallas")
 BLOCK = 8  # compositing block side (pixels); divides `tile`
 
 
@@ -95,7 +96,9 @@ def render(
             `overflow` and keep the k_tile nearest.
         tile: tile side in pixels (static).
         backend: "reference" (pure jnp, custom backward scan) or "reference_autodiff" (same
-            forward, plain autodiff: forward-mode capable, slower reverse mode); static.
+            forward, plain autodiff: forward-mode capable, slower reverse mode) or "pallas"
+            (igslam_jax.kernels.rasterize: 16 x 16 tiles over every pair, no k_tile cut,
+            `overflow` = tiles that lost pairs to max_pairs; interpret mode on CPU); static.
         means2d_offset: optional (G_MAX, 2) zeros to differentiate for dLoss/dmeans2d.
         max_pairs: static size of the tile-Gaussian pair buffer
             (default `binning.default_max_pairs`).
@@ -137,6 +140,28 @@ def render(
         ],
         -1,
     )  # (G, F)
+    if backend == "pallas":
+        pairs = sort_pairs(
+            proj.means2d,
+            proj.radii,
+            proj.depths,
+            width=width,
+            height=height,
+            tile=tile,
+            max_pairs=max_pairs,
+        )
+        color, depth, alpha, touched = pallas.rasterize_tiles(
+            feats, pairs, width=width, height=height, tile=tile
+        )
+        return RenderOutput(
+            colors=_untile(color, width, height, tile),
+            depths=_untile(depth, width, height, tile),
+            alphas=_untile(alpha, width, height, tile),
+            touched=touched,
+            radii=pairs.radii,
+            means2d=means2d,
+            overflow=pallas.tile_overflow(pairs),
+        )
     cand = jnp.where(bins.mask[..., None], feats[bins.ids], 0.0)  # (n_tiles, K, F)
     pix, inside = _tile_pixels(width, height, BLOCK, feats.dtype)
     color, depth, alpha, touched = reference.composite_tiles(
