@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from igslam_jax.kernels.rasterize.forward import (
     CHUNK,
+    N_FEATS,
     load_record,
     record_alpha,
     tile_pixels,
@@ -32,7 +33,7 @@ from jax import lax
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as plt
 
-from igslam_jax.mapping.reference import ALPHA_MAX, N_FEATS
+from igslam_jax.mapping.reference import ALPHA_MAX
 
 
 def _kernel(

@@ -26,8 +26,9 @@ from jax import lax
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as plt
 
-from igslam_jax.mapping.reference import ALPHA_MAX, ALPHA_MIN, N_FEATS, T_MIN
+from igslam_jax.mapping.reference import ALPHA_MAX, ALPHA_MIN, T_MIN
 
+N_FEATS = 10  # record length (layout in the module docstring)
 CHUNK = 16  # records per early-exit check; also the granularity of the count stores
 
 
