@@ -42,7 +42,7 @@ OPTIONS = {
     "lk 8 iters": ({}, dict(iters=8)),
     "lk 2 levels": (dict(levels=2), {}),
     "lk 3 levels": (dict(levels=3), {}),
-    "lk + search (3 lvl, keep better)": ({}, dict(search=True)),
+    "lk + search (3 lvl, keep better)": (dict(search_levels=3), dict(search=True)),
     "lk + fwd-bwd": ({}, dict(forward_backward=True)),
 }
 

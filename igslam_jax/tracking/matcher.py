@@ -114,11 +114,13 @@ def _lk_level(
     def warped(d):
         return center(sample_windows(img_j, d, radius).reshape(-1, p * p))
 
-    for _ in range(iters):
-        res = warped(dst) - tmpl
+    def gauss_newton(_, d):
+        res = warped(d) - tmpl
         bx, by = jnp.sum(wts * gx * res, -1), jnp.sum(wts * gy * res, -1)
         step = jnp.stack([hyy * bx - hxy * by, hxx * by - hxy * bx], -1) / det[:, None]
-        dst = dst - jnp.clip(step, -radius / 2, radius / 2)
+        return d - jnp.clip(step, -radius / 2, radius / 2)
+
+    dst = jax.lax.fori_loop(0, iters, gauss_newton, dst)
     img = warped(dst)
     num = jnp.sum(wts * img * tmpl, -1)
     ncc = num / jnp.sqrt(jnp.sum(wts * img**2, -1) * jnp.sum(wts * tmpl**2, -1) + _EPS)
@@ -180,6 +182,8 @@ def matcher_update(
         delta (E, h, w, 2) grid px (target = coords1 + delta) and weight (E, h, w, 2) in [0, 1]
         (0 outside image j, on untextured or photometrically inconsistent windows).
     """
+    if search and not feat_i.desc:
+        raise ValueError("matcher_update(search=True) needs matcher_features(search_levels > 0)")
     e, h, w, _ = coords1.shape
     hgt, wid = feat_j.gray[0].shape[-2:]
     ok = valid[:, None, None, None] & jnp.isfinite(coords1)

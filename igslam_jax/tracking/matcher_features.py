@@ -98,13 +98,14 @@ def _gaussian_blur(img: jax.Array, sigma: float) -> jax.Array:
     return jax.vmap(lambda col: jnp.convolve(col, k, mode="valid"), in_axes=1, out_axes=1)(rows)
 
 
-def matcher_features(image: jax.Array, levels: int = 4, search_levels: int = 3) -> MatcherFeatures:
+def matcher_features(image: jax.Array, levels: int = 4, search_levels: int = 0) -> MatcherFeatures:
     """Grayscale pyramid and correlation descriptors of one frame.
 
     Args:
         image: (H, W, 3) float32 RGB in [0, 1]; H and W multiples of 8.
         levels: static number of grayscale pyramid levels (level 0 = full resolution, ≤ 4).
-        search_levels: static number of correlation search levels.
+        search_levels: static number of correlation search levels (0: no descriptors; the
+            optional search of `matcher_update(search=True)` needs them).
 
     Returns:
         `MatcherFeatures` (shapes in its docstring).

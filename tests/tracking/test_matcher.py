@@ -1,0 +1,212 @@
+"""Weight-free matcher: accuracy against exact synthetic correspondences, weights, inertness, jit."""
+
+from __future__ import annotations
+
+import cv2
+import jax
+import jax.numpy as jnp
+import numpy as onp
+import pytest
+
+from igslam_jax.config import load_config
+from igslam_jax.data.synthetic import SyntheticDataset
+from igslam_jax.tracking.matcher import (
+    ETA_MAX,
+    ETA_MIN,
+    _search,
+    matcher_damping,
+    matcher_features,
+    matcher_update,
+)
+from igslam_jax.tracking.matcher_features import sample_windows
+
+GRID = 8
+
+
+@pytest.fixture(scope="module")
+def frames():
+    ds = SyntheticDataset(load_config(None, ["data.synthetic.num_frames=40"]))
+    return ds[10], ds[13]
+
+
+def _grid(h: int, w: int) -> onp.ndarray:
+    return onp.stack(onp.meshgrid(onp.arange(w), onp.arange(h)), -1).astype(onp.float32)
+
+
+def _gt(fi, fj):
+    """Exact full-res targets (h, w, 2) of grid pixels (8u, 8v) of i in j, co-visible mask."""
+    hgt, wid = fi.gt_depth.shape
+    fx, fy, cx, cy = fi.intrinsics
+    v, u = onp.mgrid[0:hgt:GRID, 0:wid:GRID].astype(onp.float64)
+    z = fi.gt_depth[::GRID, ::GRID].astype(onp.float64)
+    p = onp.stack([(u - cx) / fx * z, (v - cy) / fy * z, z, onp.ones_like(z)], -1)
+    q = p @ (onp.linalg.inv(fj.gt_pose) @ fi.gt_pose).T
+    x, y = fx * q[..., 0] / q[..., 2] + cx, fy * q[..., 1] / q[..., 2] + cy
+    inside = (x >= 0) & (x <= wid - 1) & (y >= 0) & (y <= hgt - 1)
+    zj = fj.gt_depth[onp.clip(onp.rint(y), 0, hgt - 1).astype(int),
+                     onp.clip(onp.rint(x), 0, wid - 1).astype(int)]  # fmt: skip
+    return onp.stack([x, y], -1), inside & (onp.abs(zj - q[..., 2]) < 0.02 * q[..., 2])
+
+
+def _batch(*feats):
+    return jax.tree.map(lambda *a: jnp.stack(a), *feats)
+
+
+_update = jax.jit(matcher_update)
+_features = jax.jit(matcher_features)
+
+
+def test_synthetic_epe_from_perturbed_start(frames):
+    fi, fj = frames
+    gt, covis = _gt(fi, fj)
+    h, w = covis.shape
+    rng = onp.random.default_rng(1)
+    ang = rng.uniform(0, 2 * onp.pi, (h, w))
+    start = gt / GRID + onp.stack([onp.cos(ang), onp.sin(ang)], -1)  # 1 grid px off
+    feat = [_features(jnp.asarray(f.image)) for f in frames]
+    delta, weight = _update(
+        _batch(feat[0]), _batch(feat[1]), jnp.asarray(start[None], jnp.float32), jnp.ones(1, bool)
+    )
+    err = onp.linalg.norm(GRID * (start + onp.asarray(delta[0])) - gt, axis=-1)
+    start_err = onp.linalg.norm(GRID * start - gt, axis=-1)
+    assert covis.mean() > 0.8
+    assert onp.median(start_err[covis]) == pytest.approx(8.0, abs=0.01)
+    assert onp.median(err[covis]) < 0.5
+    wx = onp.asarray(weight[0, ..., 0])
+    assert wx.min() >= 0.0 and wx.max() <= 1.0
+    assert wx[covis].mean() > 0.3
+    # Confidence tracks accuracy: the well-matched points weigh more than the rest.
+    good = covis & (err < 1.0)
+    assert wx[good].mean() > 2 * wx[~good].mean()
+
+
+@pytest.fixture(scope="module")
+def shifted(frames):
+    """Two crops of one frame, j = i shifted left by 24 px (3 grid px): exact flow (−24, 0)."""
+    img = frames[0].image
+    return img[:, :136], img[:, 24:160]
+
+
+def test_large_translation_from_zero_flow_and_out_of_view(shifted):
+    im_i, im_j = shifted
+    h, w = im_i.shape[0] // GRID, im_i.shape[1] // GRID
+    grid = _grid(h, w)
+    feat = [_features(jnp.asarray(im)) for im in shifted]
+    delta, weight = _update(
+        _batch(feat[0]), _batch(feat[1]), jnp.asarray(grid[None]), jnp.ones(1, bool)
+    )
+    target = GRID * (grid + onp.asarray(delta[0]))
+    truth = GRID * grid - onp.array([24.0, 0.0])
+    seen = truth[..., 0] >= 0  # columns 0..2 map left of image j
+    err = onp.linalg.norm(target - truth, axis=-1)
+    assert onp.median(err[seen]) < 0.25
+    wx = onp.asarray(weight[0, ..., 0])
+    assert wx[~seen].max() < 0.05
+    assert wx[seen].mean() > 0.3
+
+
+def test_out_of_view_start_gets_zero_weight(frames):
+    feat = _features(jnp.asarray(frames[0].image))
+    h, w = (s // GRID for s in feat.gray[0].shape)
+    far = jnp.asarray(_grid(h, w)[None] + onp.array([3.0 * w, -2.0 * h], onp.float32))
+    delta, weight = _update(_batch(feat), _batch(feat), far, jnp.ones(1, bool))
+    assert onp.all(onp.isfinite(delta)) and float(jnp.max(weight)) == 0.0
+
+
+def test_invalid_edges_inert_and_jit_once(frames):
+    traces = []
+
+    def fn(fi, fj, coords, valid):
+        traces.append(1)
+        return matcher_update(fi, fj, coords, valid)
+
+    jfn = jax.jit(fn)
+    feat = [_features(jnp.asarray(f.image)) for f in frames]
+    h, w = (s // GRID for s in feat[0].gray[0].shape)
+    grid = jnp.asarray(_grid(h, w))
+    one = _update(_batch(feat[0]), _batch(feat[1]), grid[None], jnp.ones(1, bool))
+    coords = jnp.stack([jnp.full((h, w, 2), jnp.nan), grid])
+    pair = jfn(_batch(feat[1], feat[0]), _batch(feat[0], feat[1]), coords, jnp.array([False, True]))
+    for got, want in zip(pair, one, strict=True):
+        onp.testing.assert_allclose(got[1], want[0], rtol=1e-5, atol=1e-5)
+        assert float(jnp.max(jnp.abs(got[0]))) == 0.0
+    # New values (swapped frames, other coords and validity) reuse the compiled program.
+    jfn(
+        _batch(feat[0], feat[1]),
+        _batch(feat[1], feat[0]),
+        coords[::-1] + 0.3,
+        jnp.array([1, 0]) > 0,
+    )
+    assert len(traces) == 1
+
+
+def test_finite_gradients(frames):
+    crop = [jnp.asarray(f.image[32:80, 48:112]) for f in frames]  # 48 x 64, grid 6 x 8
+    grid = jnp.asarray(_grid(6, 8))
+    target_feat = _batch(matcher_features(crop[1]))
+
+    def loss(coords, image):
+        f = _batch(matcher_features(image))
+        delta, weight = matcher_update(f, target_feat, coords, jnp.ones(1, bool))
+        return jnp.sum(weight * (coords + delta) ** 2)
+
+    g_coords, g_image = jax.jit(jax.grad(loss, argnums=(0, 1)))(grid[None] + 0.25, crop[0])
+    assert bool(jnp.all(jnp.isfinite(g_coords))) and bool(jnp.all(jnp.isfinite(g_image)))
+    assert float(jnp.max(jnp.abs(g_image))) > 0.0
+
+
+def test_sample_windows_matches_opencv_remap():
+    rng = onp.random.default_rng(0)
+    img = rng.uniform(size=(30, 40)).astype(onp.float32)
+    centers = onp.array([[5.3, 7.8], [0.2, 0.4], [38.6, 28.9], [-3.5, 12.25]], onp.float32)
+    r = 2
+    got = onp.asarray(sample_windows(jnp.asarray(img), jnp.asarray(centers), r))
+    o = onp.arange(-r, r + 1, dtype=onp.float32)
+    for k, (cx, cy) in enumerate(centers):
+        mx = onp.clip(cx + o[None, :] + 0 * o[:, None], 0, 39).astype(onp.float32)
+        my = onp.clip(cy + o[:, None] + 0 * o[None, :], 0, 29).astype(onp.float32)
+        want = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        onp.testing.assert_allclose(got[k], want, atol=2e-3)
+
+
+def test_damping_range():
+    w = jnp.stack([jnp.ones((3, 4, 2)), jnp.zeros((3, 4, 2)), jnp.full((3, 4, 2), 0.5)])
+    eta = matcher_damping(w)
+    assert eta.shape == (3, 3, 4)
+    onp.testing.assert_allclose(eta[0], ETA_MIN)
+    onp.testing.assert_allclose(eta[1], ETA_MAX)
+    onp.testing.assert_allclose(eta[2], 0.5 * (ETA_MIN + ETA_MAX), rtol=1e-6)
+
+
+def test_runs_at_512x384(frames):
+    big = cv2.resize(frames[0].image, (512 + 32, 384), interpolation=cv2.INTER_CUBIC)
+    im_i, im_j = big[:, :512], big[:, 16:528]  # shift 16 px = 2 grid px
+    feat = [_features(jnp.asarray(im)) for im in (im_i, im_j)]
+    grid = _grid(48, 64)
+    delta, weight = _update(
+        _batch(feat[0]), _batch(feat[1]), jnp.asarray(grid[None]), jnp.ones(1, bool)
+    )
+    assert delta.shape == weight.shape == (1, 48, 64, 2)
+    err = onp.linalg.norm(GRID * onp.asarray(delta[0]) - onp.array([-16.0, 0.0]), axis=-1)
+    assert onp.median(err[:, 2:]) < 0.25
+
+
+def test_correlation_search_option(shifted):
+    """The optional search seeds LK from the NCC correlation pyramid; same accuracy here."""
+    im_i, im_j = shifted
+    h, w = im_i.shape[0] // GRID, im_i.shape[1] // GRID
+    grid = _grid(h, w)
+    fn = jax.jit(lambda im: matcher_features(im, search_levels=3))
+    fi, fj = (_batch(fn(jnp.asarray(im))) for im in shifted)
+    found = onp.asarray(_search(fi, fj, jnp.asarray(grid[None])))[0]
+    coarse = onp.linalg.norm(GRID * (found - grid) - onp.array([-24.0, 0.0]), axis=-1)
+    seen = grid[..., 0] >= 3
+    assert onp.median(coarse[seen]) < 4.0  # within half a grid pixel
+    delta, _ = jax.jit(lambda *a: matcher_update(*a, search=True))(
+        fi, fj, jnp.asarray(grid[None]), jnp.ones(1, bool)
+    )
+    err = onp.linalg.norm(GRID * onp.asarray(delta[0]) - onp.array([-24.0, 0.0]), axis=-1)
+    assert onp.median(err[seen]) < 0.25
+    with pytest.raises(ValueError, match="search_levels"):
+        no_desc = _batch(_features(jnp.asarray(im_i)))
+        matcher_update(no_desc, no_desc, jnp.asarray(grid[None]), jnp.ones(1, bool), search=True)
