@@ -1,0 +1,147 @@
+"""Trajectory filler: poses of the non-keyframes after tracking (specs/tracking.md §5.7, §7.6).
+
+For every frame t with bracketing keyframes k0 (last keyframe at or before t) and k1 (first
+after t; k0 when t is past the last keyframe):
+
+1. initial pose by SE3 interpolation `exp(s·log(G_k1 G_k0⁻¹))·G_k0`, s = (t − t0)/(t1 − t0 + 1e-3);
+2. edges k0 → t and k1 → t with the keyframes' depths, the frame's own features;
+3. `filler_iters` operator steps, each followed by `ba_iters` motion-only GN iterations on the
+   frame's pose alone (keyframes fixed).
+
+Frames are processed in chunks of `CHUNK` (vmapped, one compiled program for every chunk; the
+last chunk is padded). Keyframes keep their buffer pose. Host side: `fill_trajectory` reads the
+frames again from the dataset.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as onp
+
+from igslam_jax.config import Hyper, SlamConfig
+from igslam_jax.geometry import lie, projective
+from igslam_jax.tracking import ba, operator
+from igslam_jax.tracking.state import KeyframeBuffer
+
+CHUNK = 16
+
+
+def bracket(kf: KeyframeBuffer, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Keyframe slots around frame index t and the interpolation fraction.
+
+    Args:
+        kf: keyframe buffer (`frame` in temporal order over slots 0..count-1).
+        t: () int32 frame index.
+
+    Returns:
+        k0, k1 () int32 slots and s () float in [0, 1).
+    """
+    slots = jnp.arange(kf.frame.shape[0])
+    before = kf.valid & (kf.frame <= t)
+    after = kf.valid & (kf.frame > t)
+    k0 = jnp.max(jnp.where(before, slots, 0))
+    k1 = jnp.where(jnp.any(after), jnp.min(jnp.where(after, slots, kf.frame.shape[0])), k0)
+    f0 = kf.frame[k0].astype(jnp.float32)
+    f1 = kf.frame[k1].astype(jnp.float32)
+    s = jnp.where(k1 == k0, 0.0, (t - f0) / (f1 - f0 + 1e-3))
+    return k0, k1, jnp.clip(s, 0.0, 1.0)
+
+
+def fill_frame(
+    kf: KeyframeBuffer,
+    feats: operator.FrameFeatures,
+    t: jax.Array,
+    params: Any,
+    hyper: Hyper,
+    *,
+    cfg: SlamConfig,
+) -> jax.Array:
+    """World→camera pose (7,) of frame t with features `feats` (no leading axis)."""
+    tc = cfg.tracking
+    k0, k1, s = bracket(kf, t)
+    pose0 = lie.interpolate(kf.poses[k0], kf.poses[k1], s)
+    poses = jnp.stack([kf.poses[k0], kf.poses[k1], pose0])
+    h, w = kf.disps.shape[1:]
+    disps = jnp.stack([kf.disps[k0], kf.disps[k1], jnp.ones((h, w), kf.disps.dtype)])
+    take = lambda x: jnp.stack([x[k0], x[k1]])  # noqa: E731
+    three = jax.tree_util.tree_map(
+        lambda kx, fx: jnp.concatenate([take(kx), fx[None]]), kf.features, feats
+    )
+    ii = jnp.asarray([0, 1], jnp.int32)
+    jj = jnp.asarray([2, 2], jnp.int32)
+    valid = jnp.stack([jnp.ones((), bool), k1 != k0])
+    fixed = jnp.asarray([True, True, False])
+    eta = jnp.ones((3, h, w), kf.disps.dtype)
+    net = three.net[ii]
+    target = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
+
+    def body(carry, _):
+        poses, net, target = carry
+        coords1 = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
+        out = operator.update(
+            tc.update_operator, params, three, net, ii, jj, coords1, target, valid
+        )
+        target = coords1 + out.delta
+        poses, _, _ = ba.ba(
+            poses, disps, kf.intrinsics, ii, jj, target, out.weight, eta, valid, fixed,
+            hyper.ba_lm, hyper.ba_ep, iters=tc.ba_iters, motion_only=True,
+        )  # fmt: skip
+        return (poses, out.net, target), None
+
+    (poses, _, _), _ = jax.lax.scan(body, (poses, net, target), None, length=tc.filler_iters)
+    pose = poses[2]
+    pose = jnp.where(jnp.all(jnp.isfinite(pose)), pose, pose0)
+    is_kf = kf.valid & (kf.frame == t)
+    slot = jnp.argmax(is_kf)
+    return jnp.where(jnp.any(is_kf), kf.poses[slot], pose)
+
+
+@functools.partial(jax.jit, static_argnames="cfg")
+def fill_chunk(
+    kf: KeyframeBuffer,
+    images: jax.Array,
+    frames: jax.Array,
+    params: Any,
+    hyper: Hyper,
+    *,
+    cfg: SlamConfig,
+) -> jax.Array:
+    """Poses of a chunk of frames.
+
+    Args:
+        kf: final keyframe buffer.
+        images: (F, H, W, 3) float32 RGB in [0, 1].
+        frames: (F,) int32 frame indices.
+        params, hyper, cfg: as `track.track_step`.
+
+    Returns:
+        (F, 7) world→camera poses.
+    """
+    kind = cfg.tracking.update_operator
+
+    def one(image, t):
+        image = jnp.clip(jnp.nan_to_num(image, nan=0.0), 0.0, 1.0)
+        feats = operator.encode(kind, params, image)
+        return fill_frame(kf, feats, t, params, hyper, cfg=cfg)
+
+    return jax.lax.map(lambda a: one(*a), (images, frames))
+
+
+def fill_trajectory(state, dataset, params: Any, hyper: Hyper, *, cfg: SlamConfig) -> onp.ndarray:
+    """World→camera poses (N, 7) of every frame of `dataset` (host loop over chunks)."""
+    n = len(dataset)
+    out = onp.zeros((n, 7), onp.float32)
+    H, W = cfg.camera.H_out, cfg.camera.W_out
+    for start in range(0, n, CHUNK):
+        idx = list(range(start, min(start + CHUNK, n)))
+        images = onp.zeros((CHUNK, H, W, 3), onp.float32)
+        for k, i in enumerate(idx):
+            images[k] = dataset[i].image
+        frames = onp.asarray(idx + [idx[-1]] * (CHUNK - len(idx)), onp.int32)
+        poses = fill_chunk(state.kf, images, frames, params, hyper, cfg=cfg)
+        out[start : start + len(idx)] = onp.asarray(poses)[: len(idx)]
+    return out

@@ -1,0 +1,702 @@
+"""DROID/IG-SLAM frontend with static shapes (specs/tracking.md §6.2-6.8, §5.6).
+
+Keyframes live in slots 0..count-1 in temporal order. Every operation works on a fixed-size
+window of NW = `frontend_window + WINDOW_MARGIN` consecutive slots ending at the newest keyframe
+(gathered with `dynamic_slice`, solved, scattered back), so one compiled program serves the
+whole run:
+
+* `update`: one operator application on the active edges of the window (targets, weights,
+  damping), then `ba_iters` Gauss-Newton iterations of dense BA over the window's active and
+  inactive edges. Poses older than `count - frontend_window` (and the first `fix_gauge` slots)
+  are held fixed; older slots reached by inactive edges keep the gauge, as DROID's window.
+* `initialize`: at `count == warmup`: neighbourhood edges, `init_iters` updates, proximity
+  edges (rad 2, nms 2, β 0.25), `init_iters` updates, retire edges with ii < warmup - 4.
+* `keyframe_step`: for each later keyframe: retire old edges, proximity edges from the 5 newest
+  keyframes into the window, `iters1` updates, redundancy test of the second-newest keyframe
+  (removed, or `iters2` more updates), then depth covariance and upsampling of the window.
+
+Edge-list building (§6.5) replaces variable-length lists by a fixed candidate table with masks
+and a greedy `fori_loop`; the edge buffer holds active and inactive edges with flags (§6.1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from igslam_jax.config import Hyper, SlamConfig
+from igslam_jax.geometry import projective
+from igslam_jax.tracking import ba, covariance, global_graph, operator
+from igslam_jax.tracking import frame_distance as fd
+from igslam_jax.tracking.state import EdgeBuffer, KeyframeBuffer, TrackerState
+
+WINDOW_MARGIN = 4  # fixed slots below the optimised window (DROID: inactive edges >= t0 - 3)
+NEW_SOURCES = 5  # proximity-edge sources: the newest keyframes (§6.8 step 2)
+MAX_DEGREE = 24  # BA edge blocks per source frame (overflow is counted)
+ETA_SCALE, ETA_EPS = 0.2, 1e-7  # BA depth damping 0.2·damping + 1e-7 (GO/IG-SLAM)
+
+
+def window_size(cfg: SlamConfig) -> int:
+    """NW, the static number of gathered slots."""
+    return cfg.tracking.frontend_window + WINDOW_MARGIN
+
+
+def edge_capacity(cfg: SlamConfig) -> int:
+    """E_MAX of the local graph: `max_factors` active edges plus as many inactive ones."""
+    return 2 * cfg.tracking.max_factors
+
+
+# ----------------------------------------------------------------------------------------------
+# Frame distance (§6.4)
+
+
+def frame_distance(
+    poses: jax.Array,
+    disps: jax.Array,
+    intrinsics: jax.Array,
+    ii: jax.Array,
+    jj: jax.Array,
+    beta: float,
+) -> jax.Array:
+    """Bidirectional flow distance ½(dist(i→j) + dist(j→i)) (§6.4, DROID `bidirectional=True`).
+
+    Args:
+        poses: (N, 7) world→camera; disps: (N, h, w); intrinsics: (4,) grid intrinsics.
+        ii, jj: (E,) int32 pairs.
+        beta: weight of the full flow (1 - beta on the translation-only flow).
+
+    Returns:
+        (E,) distances in grid px (1000 where under 75 % of the pixels are valid); no gradient.
+    """
+    one = functools.partial(fd.frame_distance, poses, disps, intrinsics, beta=beta)
+    return jax.lax.stop_gradient(0.5 * (one(ii, jj) + one(jj, ii)))
+
+
+# ----------------------------------------------------------------------------------------------
+# Edge buffer operations (§6.2)
+
+
+def add_edges(
+    edges: EdgeBuffer,
+    net: jax.Array,
+    new_ii: jax.Array,
+    new_jj: jax.Array,
+    new_valid: jax.Array,
+    kf: KeyframeBuffer,
+    *,
+    max_active: int,
+) -> tuple[EdgeBuffer, jax.Array, jax.Array]:
+    """Insert new active edges into free slots (DROID `add_factors`).
+
+    Pairs already present (active or inactive) or repeated in the list are dropped. When more
+    than `max_active` edges would be active, the oldest active edges are retired to inactive.
+    Targets start at the current reprojection, weights at 0, the hidden state at `net[ii]` of
+    the source keyframe's features. Edges that find no free slot are dropped and counted.
+
+    Args:
+        edges: current buffer (E_MAX). net: (E_MAX, h, w, C_NET) hidden states.
+        new_ii, new_jj: (M,) int32 candidate pairs; new_valid: (M,) bool.
+        kf: keyframe buffer (poses, disps, features for the initial state).
+        max_active: static active-edge budget (`max_factors`).
+
+    Returns:
+        edges, net, and () int32 number of dropped edges (overflow).
+    """
+    m = new_ii.shape[0]
+    e_max = edges.ii.shape[0]
+    exists = jnp.any(
+        edges.valid[None, :]
+        & (edges.ii[None, :] == new_ii[:, None])
+        & (edges.jj[None, :] == new_jj[:, None]),
+        axis=1,
+    )
+    k = jnp.arange(m)
+    dup = jnp.any(
+        (new_ii[None, :] == new_ii[:, None])
+        & (new_jj[None, :] == new_jj[:, None])
+        & new_valid[None, :]
+        & (k[None, :] < k[:, None]),
+        axis=1,
+    )
+    keep = new_valid & ~exists & ~dup & (new_ii != new_jj)
+    n_new = jnp.sum(keep, dtype=jnp.int32)
+
+    # Retire the oldest active edges so that at most max_active remain after insertion.
+    n_active = jnp.sum(edges.active, dtype=jnp.int32)
+    excess = jnp.maximum(n_active + n_new - max_active, 0)
+    age_key = jnp.where(edges.active, edges.age, -1)
+    rank = jnp.argsort(jnp.argsort(-age_key, stable=True), stable=True)  # 0 = oldest active
+    retire = edges.active & (rank < excess)
+    edges = _replace(edges, active=edges.active & ~retire)
+
+    # k-th kept new edge -> k-th free slot.
+    free = ~edges.valid
+    free_rank = jnp.cumsum(free) - 1
+    new_rank = jnp.cumsum(keep) - 1
+    n_free = jnp.sum(free, dtype=jnp.int32)
+    placed = keep & (new_rank < n_free)
+    # slot_of_rank[r] = index of the r-th free slot
+    slot_of_rank = (
+        jnp.zeros((e_max,), jnp.int32)
+        .at[jnp.where(free, free_rank, e_max)]
+        .set(jnp.arange(e_max, dtype=jnp.int32), mode="drop")
+    )
+    slot = jnp.where(placed, slot_of_rank[jnp.clip(new_rank, 0, e_max - 1)], e_max)
+
+    coords = projective.reproject(kf.poses, kf.disps, kf.intrinsics, new_ii, new_jj).coords
+    src_net = kf.features.net[new_ii]
+    edges = EdgeBuffer(
+        ii=edges.ii.at[slot].set(new_ii, mode="drop"),
+        jj=edges.jj.at[slot].set(new_jj, mode="drop"),
+        target=edges.target.at[slot].set(coords, mode="drop"),
+        weight=edges.weight.at[slot].set(0.0, mode="drop"),
+        age=edges.age.at[slot].set(0, mode="drop"),
+        active=edges.active.at[slot].set(True, mode="drop"),
+        valid=edges.valid.at[slot].set(True, mode="drop"),
+    )
+    net = net.at[slot].set(src_net.astype(net.dtype), mode="drop")
+    return edges, net, n_new - jnp.sum(placed, dtype=jnp.int32)
+
+
+def clear_edges(edges: EdgeBuffer, drop: jax.Array) -> EdgeBuffer:
+    """Free the slots where `drop` (E_MAX,) is True (filler: zeros)."""
+    keep = edges.valid & ~drop
+    z = lambda x: jnp.where(keep.reshape((-1,) + (1,) * (x.ndim - 1)), x, 0)  # noqa: E731
+    return EdgeBuffer(
+        ii=z(edges.ii),
+        jj=z(edges.jj),
+        target=z(edges.target),
+        weight=z(edges.weight),
+        age=z(edges.age),
+        active=edges.active & keep,
+        valid=keep,
+    )
+
+
+def retire_edges(edges: EdgeBuffer, retire: jax.Array) -> EdgeBuffer:
+    """Move active edges where `retire` (E_MAX,) to the inactive store."""
+    return _replace(edges, active=edges.active & ~retire)
+
+
+# ----------------------------------------------------------------------------------------------
+# Proximity edges (§6.5) and the global flow-distance graph (§7.2)
+
+
+def proximity_edges(
+    kf: KeyframeBuffer,
+    edges: EdgeBuffer,
+    src0: jax.Array,
+    tgt0: jax.Array,
+    budget: jax.Array,
+    *,
+    n_src: int,
+    n_tgt: int,
+    rad: int,
+    nms: int,
+    thresh: float,
+    beta: float,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Candidate edge list of `add_proximity_factors` with box NMS (IG/GO-SLAM variant).
+
+    Sources i ∈ [src0, count) (at most n_src), targets j ∈ [tgt0, count) (at most n_tgt). Forced
+    local edges j ∈ [i - rad, i) in both directions, then greedy pairs with j <= i - rad in
+    ascending bidirectional distance, each added in both directions, skipping pairs within the
+    (2·nms+1)² box of an existing, forced or accepted edge and pairs farther than `thresh`,
+    until the list exceeds `budget` edges. Suppression is a padded (i, j) table updated with a
+    box `dynamic_update_slice` per accepted pair, so the greedy loop is O(n_src·n_tgt).
+
+    Args:
+        kf: keyframe buffer (poses, disps, intrinsics, count).
+        edges: existing edges (their boxes are suppressed).
+        src0, tgt0: () int32 first source / target slot (may be negative: clipped by validity).
+        budget: () int32 edge-list length at which the greedy stops (`max_factors`).
+        n_src, n_tgt, rad, nms: static sizes; thresh, beta: static distance parameters.
+
+    Returns:
+        ii, jj (M,) int32 and valid (M,) bool, M = 2·n_src·rad + 2·n_src·n_tgt.
+    """
+    count = kf.count
+    si = src0 + jnp.arange(n_src)
+    sj = tgt0 + jnp.arange(n_tgt)
+    src_ok = (si >= 0) & (si < count)
+    tgt_ok = (sj >= 0) & (sj < count)
+
+    fi = jnp.repeat(si, rad)
+    fj = fi - jnp.tile(jnp.arange(1, rad + 1), n_src)
+    f_ok = jnp.repeat(src_ok, rad) & (fj >= 0)
+
+    ci = jnp.repeat(si, n_tgt)
+    cj = jnp.tile(sj, n_src)
+    c_ok = jnp.repeat(src_ok, n_tgt) & jnp.tile(tgt_ok, n_src) & (cj <= ci - rad)
+    tj = jnp.clip(sj, 0)
+    d = jax.lax.map(  # one source row at a time keeps memory at n_tgt reprojections
+        lambda i: frame_distance(
+            kf.poses, kf.disps, kf.intrinsics, jnp.full_like(tj, jnp.clip(i, 0)), tj, beta
+        ),
+        si,
+    ).reshape(-1)
+    c_ok = c_ok & (d <= 100.0)
+
+    # suppression table, padded by nms on every side: cell (i - src0 + nms, j - tgt0 + nms)
+    box = jnp.ones((2 * nms + 1, 2 * nms + 1), bool)
+    table = jnp.zeros((n_src + 2 * nms, n_tgt + 2 * nms), bool)
+
+    def mark(tab, a, b, ok):
+        r, c = a - src0, b - tgt0
+        inside = ok & (r >= -nms) & (r < n_src + nms) & (c >= -nms) & (c < n_tgt + nms)
+        off = jnp.arange(-nms, nms + 1)[None, :]
+        rr = r[:, None] + nms + off  # box cells in padded coordinates; off-table ones dropped
+        cc = c[:, None] + nms + off
+        far = tab.shape[0] + tab.shape[1]
+        rr = jnp.where(inside[:, None] & (rr >= 0), rr, far)
+        cc = jnp.where(cc >= 0, cc, far)
+        return tab.at[rr[:, :, None], cc[:, None, :]].set(True, mode="drop")
+
+    table = mark(table, edges.ii, edges.jj, edges.valid)
+    table = mark(table, fi, fj, f_ok)
+    order = jnp.argsort(jnp.where(c_ok, d, jnp.inf))
+    n_cand = ci.shape[0]
+
+    def body(k, carry):
+        tab, acc, n = carry
+        c = order[k]
+        r, q = ci[c] - src0 + nms, cj[c] - tgt0 + nms
+        take = c_ok[c] & ~tab[r, q] & (d[c] <= thresh) & (n <= budget)
+        patch = jax.lax.dynamic_slice(tab, (r - nms, q - nms), box.shape) | (box & take)
+        tab = jax.lax.dynamic_update_slice(tab, patch, (r - nms, q - nms))
+        return tab, acc.at[c].set(take), n + 2 * take.astype(jnp.int32)
+
+    n0 = 2 * jnp.sum(f_ok, dtype=jnp.int32)
+    _, acc, _ = jax.lax.fori_loop(0, n_cand, body, (table, jnp.zeros((n_cand,), bool), n0))
+    ii = jnp.concatenate([fi, fj, ci, cj]).astype(jnp.int32)
+    jj = jnp.concatenate([fj, fi, cj, ci]).astype(jnp.int32)
+    valid = jnp.concatenate([f_ok, f_ok, acc, acc])
+    return jnp.where(valid, ii, 0), jnp.where(valid, jj, 0), valid
+
+
+# ----------------------------------------------------------------------------------------------
+# Window gather / scatter and the update step (§6.3)
+
+
+def _slice(x: jax.Array, s0: jax.Array, n: int) -> jax.Array:
+    return jax.lax.dynamic_slice_in_dim(x, s0, n, axis=0)
+
+
+def _unslice(x: jax.Array, part: jax.Array, s0: jax.Array) -> jax.Array:
+    return jax.lax.dynamic_update_slice_in_dim(x, part.astype(x.dtype), s0, axis=0)
+
+
+def window_start(count: jax.Array, nw: int) -> jax.Array:
+    """First gathered slot: max(count - NW, 0)."""
+    return jnp.maximum(count - nw, 0)
+
+
+def update(
+    state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
+) -> tuple[TrackerState, dict[str, jax.Array]]:
+    """One frontend `update()`: operator step on the window's active edges, then `ba_iters`
+    Gauss-Newton iterations of dense BA over its active and inactive edges (§6.3).
+
+    Returns the new state and metrics: `ba_cost`, `ill_conditioned`, `edge_overflow`,
+    `mean_weight` (over active window edges) and `upmask` (NW, h, w, 576 | 0).
+    """
+    tc = cfg.tracking
+    nw = window_size(cfg)
+    kf = state.kf
+    count = kf.count
+    s0 = window_start(count, nw)
+    slots = s0 + jnp.arange(nw)
+    e = state.edges
+    use = _in_window(e, s0, count)
+    act = use & e.active
+    li = jnp.where(use, e.ii - s0, 0)
+    lj = jnp.where(use, e.jj - s0, 0)
+    feats = jax.tree_util.tree_map(lambda x: _slice(x, s0, nw), kf.features)
+    poses, disps = _slice(kf.poses, s0, nw), _slice(kf.disps, s0, nw)
+
+    coords1 = projective.reproject(poses, disps, kf.intrinsics, li, lj).coords
+    out = operator.update(
+        tc.update_operator, params, feats, state.net, li, lj, coords1, e.target, act
+    )
+    a4 = act[:, None, None, None]
+    target = jnp.where(a4, coords1 + out.delta, e.target)
+    weight = jnp.where(a4, out.weight, e.weight)
+    net = jnp.where(a4, out.net, state.net)
+    is_src = jnp.zeros((nw,), bool).at[li].max(act)
+    damping = jnp.where(is_src[:, None, None], out.eta, _slice(kf.damping, s0, nw))
+    poses, disps, m = ba.ba(
+        poses, disps, kf.intrinsics, li, lj, target, weight, ETA_SCALE * damping + ETA_EPS, use,
+        _fixed(slots, count, cfg), hyper.ba_lm, hyper.ba_ep, iters=tc.ba_iters,
+        max_degree=MAX_DEGREE, backsub_quirk=tc.backsub_quirk,
+    )  # fmt: skip
+    kf = _replace(
+        kf,
+        poses=_unslice(kf.poses, poses, s0),
+        disps=_unslice(kf.disps, disps, s0),
+        damping=_unslice(kf.damping, damping, s0),
+    )
+    edges = _replace(e, target=target, weight=weight, age=e.age + act.astype(jnp.int32))
+    npix = jnp.maximum(jnp.sum(act) * weight[0].size, 1)
+    metrics = dict(
+        ba_cost=m["cost"][-1],
+        ill_conditioned=m["ill_conditioned"],
+        edge_overflow=m["edge_overflow"],
+        mean_weight=jnp.sum(jnp.where(a4, weight, 0.0)) / npix,
+        upmask=out.upmask,
+    )
+    return _replace(state, kf=kf, edges=edges, net=net), metrics
+
+
+def refresh_maps(state: TrackerState, upmask: jax.Array, *, cfg: SlamConfig) -> TrackerState:
+    """Depth covariance of the window after BA (§8) and upsampled disparity / variance (§6.3).
+
+    The covariance uses the same edges, targets, weights and damping as the window BA; where the
+    reduced system does not factorise the previous covariance is kept.
+
+    Args:
+        upmask: (NW, h, w, 576) droid logits of the last update, or (NW, h, w, 0) (bilinear).
+    """
+    nw = window_size(cfg)
+    tc = cfg.tracking
+    kf = state.kf
+    count = kf.count
+    s0 = window_start(count, nw)
+    slots = s0 + jnp.arange(nw)
+    in_win = slots < count
+    disps = _slice(kf.disps, s0, nw)
+    cov = _slice(kf.depth_cov, s0, nw)
+    if tc.covariance:
+        e = state.edges
+        use = _in_window(e, s0, count)
+        c = covariance.covariance(
+            _slice(kf.poses, s0, nw), disps, kf.intrinsics,
+            jnp.where(use, e.ii - s0, 0), jnp.where(use, e.jj - s0, 0), e.target, e.weight,
+            ETA_SCALE * _slice(kf.damping, s0, nw) + ETA_EPS, use, _fixed(slots, count, cfg),
+            max_degree=MAX_DEGREE,
+        )  # fmt: skip
+        fresh = c.ok & in_win[:, None, None] & jnp.isfinite(c.depth_var)
+        cov = jnp.where(fresh, c.depth_var, cov)
+    keep = in_win[:, None, None]
+    disps_up = jnp.where(keep, operator.upsample_maps(disps, upmask), _slice(kf.disps_up, s0, nw))
+    cov_up = jnp.where(keep, operator.upsample_maps(cov, upmask), _slice(kf.depth_cov_up, s0, nw))
+    kf = _replace(
+        kf,
+        depth_cov=_unslice(kf.depth_cov, cov, s0),
+        disps_up=_unslice(kf.disps_up, disps_up, s0),
+        depth_cov_up=_unslice(kf.depth_cov_up, cov_up, s0),
+    )
+    return _replace(state, kf=kf)
+
+
+# ----------------------------------------------------------------------------------------------
+# Keyframe insertion / removal
+
+
+def _per_slot(kf: KeyframeBuffer) -> dict[str, Any]:
+    """The fields of the buffer with a leading KF_MAX axis."""
+    return {k: getattr(kf, k) for k in _SLOT_FIELDS}
+
+
+_SLOT_FIELDS = (
+    "poses", "disps", "disps_up", "depth_cov", "depth_cov_up", "damping", "images", "features",
+    "tstamp", "frame",
+)  # fmt: skip
+
+
+def _filler(kf: KeyframeBuffer) -> dict[str, Any]:
+    """Free-slot values of one slot (as `state.init_keyframes`)."""
+    one = lambda x: jnp.ones(x.shape[1:], x.dtype)  # noqa: E731
+    zero = lambda x: jnp.zeros(x.shape[1:], x.dtype)  # noqa: E731
+    return dict(
+        poses=jnp.zeros((7,), kf.poses.dtype).at[0].set(1.0),
+        disps=one(kf.disps),
+        disps_up=one(kf.disps_up),
+        depth_cov=one(kf.depth_cov),
+        depth_cov_up=one(kf.depth_cov_up),
+        damping=jnp.full(kf.damping.shape[1:], 1e-6, kf.damping.dtype),
+        images=zero(kf.images),
+        features=jax.tree_util.tree_map(zero, kf.features),
+        tstamp=zero(kf.tstamp),
+        frame=jnp.full((), -1, jnp.int32),
+    )
+
+
+def _set_slot(kf: KeyframeBuffer, slot: jax.Array, values: dict[str, Any]) -> dict[str, Any]:
+    fields = _per_slot(kf)
+    return {
+        k: jax.tree_util.tree_map(
+            lambda x, v: x.at[slot].set(v.astype(x.dtype)), fields[k], values[k]
+        )
+        for k in _SLOT_FIELDS
+    }
+
+
+def insert_keyframe(
+    kf: KeyframeBuffer, features: Any, image_u8: jax.Array, tstamp: jax.Array, frame: jax.Array
+) -> KeyframeBuffer:
+    """Append a keyframe at slot `count` (the caller ensures count < KF_MAX).
+
+    Its pose starts at the previous keyframe's pose and its disparity at the mean of the previous
+    keyframe's map (§6.8 step 6); the first keyframe gets the identity and disparity 1.
+    """
+    slot = kf.count
+    prev = jnp.maximum(slot - 1, 0)
+    has_prev = slot > 0
+    fill = _filler(kf)
+    values = dict(
+        fill,
+        poses=jnp.where(has_prev, kf.poses[prev], fill["poses"]),
+        disps=jnp.where(has_prev, jnp.mean(kf.disps[prev]), 1.0) * fill["disps"],
+        disps_up=jnp.where(has_prev, jnp.mean(kf.disps[prev]), 1.0) * fill["disps_up"],
+        images=image_u8,
+        features=features,
+        tstamp=tstamp,
+        frame=frame,
+    )
+    fields = _set_slot(kf, slot, values)
+    return _replace(kf, **fields, valid=kf.valid.at[slot].set(True), count=kf.count + 1)
+
+
+def remove_keyframe(state: TrackerState, k: jax.Array) -> TrackerState:
+    """Delete keyframe k = count - 2 (DROID `rm_keyframe`): slot k+1 moves to k.
+
+    Edges touching k are deleted; indices k+1 become k.
+    """
+    kf = state.kf
+    nxt = _per_slot(kf)
+    moved = {key: jax.tree_util.tree_map(lambda x: x[k + 1], nxt[key]) for key in _SLOT_FIELDS}
+    fields = _set_slot(kf, k, moved)
+    kf = _replace(kf, **fields)
+    fields = _set_slot(kf, k + 1, _filler(kf))
+    kf = _replace(kf, **fields, valid=kf.valid.at[k + 1].set(False), count=kf.count - 1)
+    e = state.edges
+    e = clear_edges(e, (e.ii == k) | (e.jj == k))
+    e = _replace(e, ii=jnp.where(e.ii == k + 1, k, e.ii), jj=jnp.where(e.jj == k + 1, k, e.jj))
+    return _replace(state, kf=kf, edges=e)
+
+
+# ----------------------------------------------------------------------------------------------
+# Initialisation (§6.7) and the per-keyframe step (§6.8)
+
+
+def _add(state: TrackerState, ii, jj, valid, max_active: int) -> TrackerState:
+    edges, net, dropped = add_edges(
+        state.edges, state.net, ii, jj, valid, state.kf, max_active=max_active
+    )
+    m = dict(state.metrics, edge_overflow=state.metrics["edge_overflow"] + dropped)
+    return _replace(state, edges=edges, net=net, metrics=m)
+
+
+def _init_edges(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:
+    """Neighbourhood edges 0 < |i - j| <= 3 among the warmup keyframes (§6.7 step 1)."""
+    n = cfg.tracking.warmup
+    a, b = jnp.meshgrid(jnp.arange(n), jnp.arange(n), indexing="ij")
+    a, b = a.reshape(-1), b.reshape(-1)
+    near = (jnp.abs(a - b) <= 3) & (a != b)
+    return _add(state, a, b, near, edge_capacity(cfg))
+
+
+def _init_proximity(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:
+    """Proximity edges over the warmup keyframes (§6.7 step 3: rad 2, nms 2, β 0.25, no retiring)."""
+    tc = cfg.tracking
+    zero = jnp.zeros((), jnp.int32)
+    ii, jj, valid = proximity_edges(
+        state.kf, state.edges, zero, zero, jnp.asarray(tc.max_factors),
+        n_src=tc.warmup, n_tgt=tc.warmup, rad=2, nms=2, thresh=tc.frontend_thresh, beta=0.25,
+    )  # fmt: skip
+    return _add(state, ii, jj, valid, edge_capacity(cfg))
+
+
+def _keyframe_edges(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:
+    """§6.8 steps 1-2: retire old edges, free unreachable ones, proximity edges of the 5 newest."""
+    tc = cfg.tracking
+    count = state.kf.count
+    e = state.edges
+    e = retire_edges(e, e.active & (e.age > tc.max_age))
+    e = clear_edges(e, e.valid & (jnp.minimum(e.ii, e.jj) < count - window_size(cfg)))
+    ii, jj, valid = proximity_edges(
+        state.kf, e, count - NEW_SOURCES, jnp.maximum(count - tc.frontend_window, 0),
+        jnp.asarray(tc.max_factors),
+        n_src=NEW_SOURCES, n_tgt=tc.frontend_window, rad=tc.frontend_radius,
+        nms=tc.frontend_nms, thresh=tc.frontend_thresh, beta=tc.beta,
+    )  # fmt: skip
+    return _add(_replace(state, edges=e), ii, jj, valid, tc.max_factors)
+
+
+def _drop_redundant(state: TrackerState, upmask: jax.Array, *, cfg: SlamConfig):
+    """Remove keyframe count - 2 (§6.8 step 5) and remap the window's upsampling logits."""
+    nw = window_size(cfg)
+    count = state.kf.count
+    state = remove_keyframe(state, count - 2)
+    s0_old, s0_new = window_start(count, nw), window_start(count - 1, nw)
+    a_old = s0_new + jnp.arange(nw)
+    a_old = jnp.where(a_old >= count - 2, a_old + 1, a_old)
+    return state, upmask[jnp.clip(a_old - s0_old, 0, nw - 1)]
+
+
+_UPDATE_METRICS = ("ba_cost", "ill_conditioned", "edge_overflow", "mean_weight")
+
+
+def frontend_phase(
+    state: TrackerState, init: jax.Array, params: Any, hyper: Hyper, *, cfg: SlamConfig
+) -> TrackerState:
+    """Warmup initialisation (`init`, §6.7) or the per-keyframe step (§6.8), one program.
+
+    Both are a fixed loop of `max(2·init_iters, iters1 + iters2)` slots with a single `update`
+    call site (compiled once) and events at given iterations:
+
+    * init: neighbourhood edges at 0, proximity edges at `init_iters`, updates while
+      k < 2·init_iters, then retire edges with ii < warmup - 4;
+    * keyframe: retire/proximity edges at 0, redundancy test at `iters1` (remove the
+      second-newest keyframe and stop, or continue), updates while k < iters1 + iters2.
+
+    Finally depth covariance and upsampled maps of the window are refreshed.
+    """
+    tc = cfg.tracking
+    n_loop = max(2 * tc.init_iters, tc.iters1 + tc.iters2)
+    h, w = state.kf.disps.shape[1:]
+    c_up = 0 if tc.update_operator == "matcher" else operator.UPMASK
+    upmask0 = jnp.zeros((window_size(cfg), h, w, c_up), jnp.float32)
+    n_updates = jnp.where(init, 2 * tc.init_iters, tc.iters1 + tc.iters2)
+    nothing = lambda s: s  # noqa: E731
+
+    def body(k, carry):
+        st, upmask, stop, m = carry
+        st = jax.lax.cond(
+            k == 0,
+            lambda s: jax.lax.cond(
+                init, functools.partial(_init_edges, cfg=cfg),
+                functools.partial(_keyframe_edges, cfg=cfg), s,
+            ),
+            nothing, st,
+        )  # fmt: skip
+        st = jax.lax.cond(
+            init & (k == tc.init_iters), functools.partial(_init_proximity, cfg=cfg), nothing, st
+        )
+        kf = st.kf
+        count = kf.count
+        dist = frame_distance(
+            kf.poses, kf.disps, kf.intrinsics, (count - 3)[None], (count - 2)[None], tc.beta
+        )[0]
+        redundant = ~init & ~stop & (k == tc.iters1) & (dist < hyper.keyframe_thresh)
+        st, upmask = jax.lax.cond(
+            redundant,
+            functools.partial(_drop_redundant, cfg=cfg),
+            lambda s, u: (s, u),
+            st, upmask,
+        )  # fmt: skip
+        stop = stop | redundant
+        run = ~stop & (k < n_updates)
+        st, m_new = jax.lax.cond(
+            run,
+            functools.partial(update, params=params, hyper=hyper, cfg=cfg),
+            lambda s: (s, dict({k: m[k] for k in _UPDATE_METRICS}, upmask=upmask)),
+            st,
+        )  # fmt: skip
+        upmask = m_new.pop("upmask")
+        ill = m["ill_conditioned"] | (run & m_new["ill_conditioned"])
+        m = dict(
+            m_new,
+            ill_conditioned=ill,
+            edge_overflow=jnp.maximum(m["edge_overflow"], m_new["edge_overflow"]),
+            removed=m["removed"] | redundant,
+        )
+        return st, upmask, stop, m
+
+    m0 = dict(
+        ba_cost=jnp.zeros((), jnp.float32),
+        ill_conditioned=jnp.zeros((), bool),
+        edge_overflow=jnp.zeros((), jnp.int32),
+        mean_weight=jnp.zeros((), jnp.float32),
+        removed=jnp.zeros((), bool),
+    )
+    state, upmask, _, m = jax.lax.fori_loop(
+        0, n_loop, body, (state, upmask0, jnp.zeros((), bool), m0)
+    )
+    e = state.edges
+    old = init & e.active & (e.ii < tc.warmup - 4)
+    state = _replace(state, edges=retire_edges(e, old), initialized=state.initialized | init)
+    state = refresh_maps(state, upmask, cfg=cfg)
+    met = dict(state.metrics)
+    met["ba_cost"] = m["ba_cost"]
+    met["mean_weight"] = m["mean_weight"]
+    met["ill_conditioned"] = met["ill_conditioned"] + m["ill_conditioned"].astype(jnp.int32)
+    met["edge_overflow"] = met["edge_overflow"] + m["edge_overflow"]
+    met["removed"] = met["removed"] + m["removed"].astype(jnp.int32)
+    return _replace(state, metrics=met)
+
+
+def _replace(x, **kw):
+    return dataclasses.replace(x, **kw)
+
+
+def _in_window(e: EdgeBuffer, s0: jax.Array, count: jax.Array) -> jax.Array:
+    return e.valid & (e.ii >= s0) & (e.jj >= s0) & (e.ii < count) & (e.jj < count)
+
+
+def _fixed(slots: jax.Array, count: jax.Array, cfg: SlamConfig) -> jax.Array:
+    tc = cfg.tracking
+    return (slots < jnp.maximum(count - tc.frontend_window, tc.fix_gauge)) | (slots >= count)
+
+
+# ----------------------------------------------------------------------------------------------
+# Global BA on the flow-distance graph (§7)
+
+
+def global_ba(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig) -> TrackerState:
+    """GO-SLAM/IG-SLAM `dense_ba` over every keyframe: a fresh flow-distance graph (§7.2; at most
+    `(radius + 2)·2·count` edges, `global_e_max` slots), `global_iters` operator steps with
+    `ba_iters` GN iterations each on all KF_MAX slots (damping `Hyper.global_lm/ep`).
+
+    Skipped (state unchanged) when the graph has fewer than 3 edges. Depth covariances are not
+    recomputed (as IG-SLAM); upsampled disparities are.
+    """
+    tc = cfg.tracking
+    kind = tc.update_operator
+    kf = state.kf
+    n = kf.poses.shape[0]
+    ii, jj, valid, gm = global_graph.global_graph(
+        kf.poses, kf.disps, kf.intrinsics, kf.valid, tc.beta, tc.backend_thresh,
+        e_max=tc.global_e_max, radius=tc.backend_radius, nms=tc.backend_nms,
+    )  # fmt: skip
+    dropped = gm["n_dropped"]
+    target = projective.reproject(kf.poses, kf.disps, kf.intrinsics, ii, jj).coords
+    weight = jnp.zeros_like(target)
+    net = kf.features.net[ii]
+    fixed = (jnp.arange(n) < tc.fix_gauge) | ~kf.valid
+
+    def body(carry, _):
+        poses, disps, damping, target, weight, net = carry
+        coords1 = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
+        out = operator.update(kind, params, kf.features, net, ii, jj, coords1, target, valid)
+        v4 = valid[:, None, None, None]
+        target = jnp.where(v4, coords1 + out.delta, target)
+        weight = jnp.where(v4, out.weight, weight)
+        is_src = jnp.zeros((n,), bool).at[ii].max(valid)
+        damping = jnp.where(is_src[:, None, None], out.eta, damping)
+        poses, disps, m = ba.ba(
+            poses, disps, kf.intrinsics, ii, jj, target, weight, ETA_SCALE * damping + ETA_EPS,
+            valid, fixed, hyper.global_lm, hyper.global_ep, iters=tc.ba_iters,
+            max_degree=MAX_DEGREE, backsub_quirk=tc.backsub_quirk,
+        )  # fmt: skip
+        return (poses, disps, damping, target, weight, out.net), (m["ill_conditioned"], out.upmask)
+
+    init = (kf.poses, kf.disps, kf.damping, target, weight, net)
+    (poses, disps, damping, *_), (ill, upmasks) = jax.lax.scan(
+        body, init, None, length=tc.global_iters
+    )
+    run = ~gm["too_few"]
+    ok = run & jnp.all(jnp.isfinite(poses)) & jnp.all(jnp.isfinite(disps))
+    keep = kf.valid[:, None, None]
+    disps_up = jnp.where(keep, operator.upsample_maps(disps, upmasks[-1]), kf.disps_up)
+    new_kf = _replace(kf, poses=poses, disps=disps, damping=damping, disps_up=disps_up)
+    kf = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new_kf, kf)
+    met = dict(state.metrics)
+    met["global_ba_runs"] = met["global_ba_runs"] + ok.astype(jnp.int32)
+    met["global_edge_overflow"] = met["global_edge_overflow"] + dropped
+    met["ill_conditioned"] = met["ill_conditioned"] + jnp.any(ill & ok).astype(jnp.int32)
+    return _replace(state, kf=kf, metrics=met)

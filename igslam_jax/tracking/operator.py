@@ -1,0 +1,208 @@
+"""The update-operator interface: one factor graph, BA and covariance for two implementations.
+
+DESIGN §4. `cfg.tracking.update_operator` selects (statically):
+
+* `matcher` (default, no weights): `igslam_jax.tracking.matcher` — correlation search + LK
+  refinement on training-free features; no hidden state (`C_NET = 0`), no upsampling mask
+  (depth maps are upsampled bilinearly), damping from `matcher_damping`.
+* `droid`: the flax port of DROID (`igslam_jax.tracking.network`) with converted weights; the
+  correlation pyramid of every edge is rebuilt from the stored `fnet` features at each call
+  (spec §3.2), hidden state per edge (C_NET = 128), convex upsampling mask per source frame.
+
+Both return, for every edge (i → j) of a fixed-capacity list, a flow revision Δ (new BA target
+`coords1 + Δ`), a 2-channel confidence weight, and per source frame the damping η and the
+upsampling logits. Invalid edges are inert (Δ = 0, weight = 0, hidden state unchanged).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from igslam_jax.errors import UserError
+from igslam_jax.geometry.camera import pixel_grid
+from igslam_jax.tracking import corr, matcher, network, upsample
+
+OPERATORS = ("matcher", "droid")
+DROID_NET = 128  # GRU hidden / context channels
+UPMASK = 576  # 9·8·8 convex-upsampling logits
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class FrameFeatures:
+    """What the operator needs of one frame (a leading KF or edge axis may be added).
+
+    Shapes (grid h = H/8, w = W/8):
+        fmap: matcher `MatcherFeatures`, or droid `fnet` features (h, w, 128).
+        net: (h, w, C_NET) GRU hidden-state initialiser (droid tanh(cnet[:128]); matcher C = 0).
+        inp: (h, w, C_NET) static context (droid relu(cnet[128:]); matcher C = 0).
+    """
+
+    fmap: Any
+    net: jax.Array
+    inp: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class UpdateOutput:
+    """One operator application over E edges and N frame slots.
+
+    Shapes:
+        net: (E, h, w, C_NET) new hidden state per edge.
+        delta: (E, h, w, 2) flow revision (grid px).
+        weight: (E, h, w, 2) confidence in [0, 1].
+        eta: (N, h, w) damping per source frame (value of frames with no valid edge: ignore).
+        upmask: (N, h, w, 576) droid convex-upsampling logits; (N, h, w, 0) for the matcher.
+    """
+
+    net: jax.Array
+    delta: jax.Array
+    weight: jax.Array
+    eta: jax.Array
+    upmask: jax.Array
+
+
+def check_operator(kind: str, params: Any) -> None:
+    """Host-side check of the configured operator (UserError naming the config key)."""
+    if kind not in OPERATORS:
+        raise UserError(
+            f"config key 'tracking.update_operator': expected one of {', '.join(OPERATORS)}, "
+            f"got {kind!r}"
+        )
+    if kind == "droid" and params is None:
+        raise UserError(
+            "config key 'tracking.weights': the droid operator needs converted weights "
+            "(igslam convert-weights droid.pth OUT)"
+        )
+
+
+def hidden_channels(kind: str) -> int:
+    """C_NET of the operator's per-edge hidden state."""
+    return DROID_NET if kind == "droid" else 0
+
+
+def encode(kind: str, params: Any, image: jax.Array) -> FrameFeatures:
+    """Per-frame features.
+
+    Args:
+        kind: static operator name.
+        params: droid network parameters (unused by the matcher, may be None).
+        image: (H, W, 3) float32 RGB in [0, 1].
+    """
+    h, w = image.shape[0] // 8, image.shape[1] // 8
+    if kind == "droid":
+        fmap = network.encode_features(params, image[None])[0]
+        net, inp = network.encode_context(params, image[None])
+        return FrameFeatures(fmap=fmap, net=net[0], inp=inp[0])
+    return FrameFeatures(
+        fmap=matcher.matcher_features(image),
+        net=jnp.zeros((h, w, 0), image.dtype),
+        inp=jnp.zeros((h, w, 0), image.dtype),
+    )
+
+
+def _take(tree: Any, idx: jax.Array) -> Any:
+    return jax.tree_util.tree_map(lambda x: x[idx], tree)
+
+
+def _segment_mean(x: jax.Array, ii: jax.Array, valid: jax.Array, n: int) -> jax.Array:
+    """Mean of per-edge maps x (E, h, w) over the valid edges of each source. Returns (N, h, w)."""
+    wgt = valid.astype(x.dtype)
+    seg = jnp.where(valid, ii, 0)
+    total = jax.ops.segment_sum(jnp.where(valid[:, None, None], x, 0.0), seg, n)
+    count = jax.ops.segment_sum(wgt, seg, n)
+    return total / jnp.maximum(count, 1.0)[:, None, None]
+
+
+def update(
+    kind: str,
+    params: Any,
+    feats: FrameFeatures,
+    net: jax.Array,
+    ii: jax.Array,
+    jj: jax.Array,
+    coords1: jax.Array,
+    target: jax.Array,
+    valid: jax.Array,
+) -> UpdateOutput:
+    """One application of the update operator on a fixed-capacity edge list.
+
+    Args:
+        kind: static operator name.
+        params: droid parameters (None for the matcher).
+        feats: `FrameFeatures` of N frame slots (leading axis N).
+        net: (E, h, w, C_NET) hidden state per edge.
+        ii, jj: (E,) int32 source / target slots in [0, N).
+        coords1: (E, h, w, 2) current reprojection of the grid of ii into jj.
+        target: (E, h, w, 2) previous BA target (droid motion input).
+        valid: (E,) bool; invalid edges are inert.
+
+    Returns:
+        `UpdateOutput` (shapes in its docstring).
+    """
+    n = feats.net.shape[0]
+    ii = jnp.where(valid, ii, 0)
+    jj = jnp.where(valid, jj, 0)
+    fi, fj = _take(feats.fmap, ii), _take(feats.fmap, jj)
+    coords1 = jnp.where(valid[:, None, None, None], coords1, 0.0)
+    if kind == "droid":
+        h, w = coords1.shape[1:3]
+        pyr = corr.corr_pyramid(fi, fj)
+        cr = corr.corr_lookup(pyr, coords1)
+        motion = network.motion_features(pixel_grid(h, w, coords1.dtype), coords1, target)
+        new_net, delta, weight, eta, upmask = network.apply_update(
+            params, net, feats.inp[ii], cr, motion, ii, valid, n
+        )
+        return UpdateOutput(new_net, delta, weight, eta, upmask)
+    delta, weight = matcher.matcher_update(fi, fj, coords1, valid)
+    mean_w = jnp.stack([_segment_mean(weight[..., c], ii, valid, n) for c in range(2)], -1)
+    eta = matcher.matcher_damping(mean_w)
+    h, w = coords1.shape[1:3]
+    upmask = jnp.zeros((n, h, w, 0), coords1.dtype)
+    return UpdateOutput(net, delta, weight, eta, upmask)
+
+
+def motion_flow(kind: str, params: Any, feat_kf: FrameFeatures, feat_new: FrameFeatures):
+    """Flow from the last keyframe to a new frame from zero motion (the motion filter, §6.6).
+
+    Args:
+        kind: static operator name.
+        params: droid parameters (None for the matcher).
+        feat_kf, feat_new: `FrameFeatures` of the last keyframe and the new frame (no batch axis).
+
+    Returns:
+        delta (h, w, 2) grid px and weight (h, w, 2).
+    """
+    h, w = feat_kf.net.shape[:2]
+    grid = pixel_grid(h, w)[None]
+    one = jnp.ones((1,), bool)
+    zero = jnp.zeros((1,), jnp.int32)
+    add = lambda t: jax.tree_util.tree_map(lambda x: x[None], t)  # noqa: E731
+    if kind == "droid":
+        cr = corr.corr_lookup(corr.corr_pyramid(feat_kf.fmap[None], feat_new.fmap[None]), grid)
+        _, delta, weight, _, _ = network.apply_update(
+            params, feat_kf.net[None], feat_kf.inp[None], cr, jnp.zeros((1, h, w, 4)), zero, one, 1
+        )
+        return delta[0], weight[0]
+    delta, weight = matcher.matcher_update(add(feat_kf.fmap), add(feat_new.fmap), grid, one)
+    return delta[0], weight[0]
+
+
+def upsample_maps(x: jax.Array, upmask: jax.Array) -> jax.Array:
+    """Full-resolution maps of grid maps: convex with a droid mask, else bilinear.
+
+    Args:
+        x: (N, h, w) grid maps (inverse depth or depth variance).
+        upmask: (N, h, w, 576) logits, or (N, h, w, 0) for bilinear.
+
+    Returns:
+        (N, 8h, 8w).
+    """
+    if upmask.shape[-1] == UPMASK:
+        return upsample.convex_upsample(x, upmask)
+    return upsample.bilinear_upsample(x)

@@ -1,0 +1,152 @@
+"""Tracking state: the keyframe buffer ("DepthVideo") and the tracker's whole pytree.
+
+Fixed capacities with masks (DESIGN §3): KF_MAX keyframe slots, E_MAX edges. Keyframes occupy
+slots 0..count-1 in temporal order (removing the second-newest keyframe moves the newest one down
+one slot, as DROID's `rm_keyframe`). Free slots hold finite filler: identity pose, disparity 1,
+covariance 1, zero images and features.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from igslam_jax.geometry import lie
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class KeyframeBuffer:
+    """Keyframes (capacity KF_MAX, grid h × w = H/8 × W/8).
+
+    Shapes:
+        poses: (KF_MAX, 7) world→camera `wxyz_xyz`.
+        disps: (KF_MAX, h, w) inverse depth (1 in free slots).
+        disps_up: (KF_MAX, H, W) upsampled inverse depth.
+        depth_cov: (KF_MAX, h, w) depth variance σ²_z (1 until first computed).
+        depth_cov_up: (KF_MAX, H, W) upsampled depth variance.
+        damping: (KF_MAX, h, w) last η of each keyframe (DROID's `damping`, 1e-6 initially).
+        images: (KF_MAX, H, W, 3) uint8 RGB.
+        features: `operator.FrameFeatures` with a leading KF_MAX axis.
+        tstamp: (KF_MAX,) float32 seconds since the first frame.
+        frame: (KF_MAX,) int32 index of the keyframe in the input stream (-1 in free slots).
+        valid: (KF_MAX,) bool occupied slots (= arange(KF_MAX) < count).
+        count: () int32 number of keyframes.
+        intrinsics: (4,) fx, fy, cx, cy on the grid (full-resolution intrinsics / 8).
+    """
+
+    poses: jax.Array
+    disps: jax.Array
+    disps_up: jax.Array
+    depth_cov: jax.Array
+    depth_cov_up: jax.Array
+    damping: jax.Array
+    images: jax.Array
+    features: Any
+    tstamp: jax.Array
+    frame: jax.Array
+    valid: jax.Array
+    count: jax.Array
+    intrinsics: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class EdgeBuffer:
+    """Edges (i → j) of the local factor graph, capacity E_MAX.
+
+    Active edges are revised by the update operator; inactive (retired) edges keep their last
+    target and weight as fixed constraints for BA (DROID's `*_inac` store). Free slots hold
+    zeros and are inert (`valid` False).
+
+    Shapes:
+        ii, jj: (E_MAX,) int32 keyframe slots (0 in free slots).
+        target: (E_MAX, h, w, 2) BA target coordinates in frame jj (grid px).
+        weight: (E_MAX, h, w, 2) confidence.
+        age: (E_MAX,) int32 operator updates since the edge was added.
+        active: (E_MAX,) bool revised by the operator.
+        valid: (E_MAX,) bool occupied slots (active or inactive).
+    """
+
+    ii: jax.Array
+    jj: jax.Array
+    target: jax.Array
+    weight: jax.Array
+    age: jax.Array
+    active: jax.Array
+    valid: jax.Array
+
+
+def init_edges(e_max: int, h: int, w: int) -> EdgeBuffer:
+    """An empty edge buffer of capacity `e_max` on an h × w grid."""
+    zi = lambda: jnp.zeros((e_max,), jnp.int32)  # noqa: E731  (distinct buffers: donation)
+    zb = lambda: jnp.zeros((e_max,), bool)  # noqa: E731
+    zm = lambda: jnp.zeros((e_max, h, w, 2), jnp.float32)  # noqa: E731
+    return EdgeBuffer(ii=zi(), jj=zi(), target=zm(), weight=zm(), age=zi(), active=zb(), valid=zb())
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class TrackerState:
+    """Everything the per-frame tracking step carries.
+
+    Shapes:
+        kf: `KeyframeBuffer`.
+        edges: `EdgeBuffer` of the local (frontend) graph, capacity E_MAX.
+        net: (E_MAX, h, w, C_NET) update-operator hidden state per edge (C_NET = 0 for the
+            matcher).
+        last_features: `FrameFeatures` of the previous input frame (no leading axis).
+        last_image: (H, W, 3) float32 previous input frame (identical-frame detection).
+        initialized: () bool, the warmup initialisation has run.
+        frames: () int32 frames seen.
+        last_global: () int32 keyframe count at the last global BA.
+        metrics: dict of () counters and diagnostics (see `track.METRICS`).
+    """
+
+    kf: KeyframeBuffer
+    edges: EdgeBuffer
+    net: jax.Array
+    last_features: Any
+    last_image: jax.Array
+    initialized: jax.Array
+    frames: jax.Array
+    last_global: jax.Array
+    metrics: dict[str, jax.Array]
+
+
+def init_keyframes(
+    kf_max: int, height: int, width: int, features: Any, intrinsics
+) -> KeyframeBuffer:
+    """An empty keyframe buffer.
+
+    Args:
+        kf_max: KF_MAX.
+        height, width: working image size H, W (multiples of 8).
+        features: one frame's `FrameFeatures` (template for the shapes; values unused).
+        intrinsics: (4,) full-resolution fx, fy, cx, cy.
+    """
+    h, w = height // 8, width // 8
+    return KeyframeBuffer(
+        poses=lie.identity_poses(kf_max),
+        disps=jnp.ones((kf_max, h, w), jnp.float32),
+        disps_up=jnp.ones((kf_max, height, width), jnp.float32),
+        depth_cov=jnp.ones((kf_max, h, w), jnp.float32),
+        depth_cov_up=jnp.ones((kf_max, height, width), jnp.float32),
+        damping=jnp.full((kf_max, h, w), 1e-6, jnp.float32),
+        images=jnp.zeros((kf_max, height, width, 3), jnp.uint8),
+        features=jax.tree_util.tree_map(lambda x: jnp.zeros((kf_max, *x.shape), x.dtype), features),
+        tstamp=jnp.zeros((kf_max,), jnp.float32),
+        frame=jnp.full((kf_max,), -1, jnp.int32),
+        valid=jnp.zeros((kf_max,), bool),
+        count=jnp.zeros((), jnp.int32),
+        intrinsics=jnp.asarray(intrinsics, jnp.float32) / 8.0,
+    )
+
+
+def to_uint8(image: jax.Array) -> jax.Array:
+    """(H, W, 3) float RGB in [0, 1] -> uint8 (NaN -> 0)."""
+    image = jnp.nan_to_num(image, nan=0.0)
+    return jnp.round(jnp.clip(image, 0.0, 1.0) * 255.0).astype(jnp.uint8)

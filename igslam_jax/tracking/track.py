@@ -1,0 +1,302 @@
+"""The per-frame tracking step (pure, jitted once per run) and the host loop over a dataset.
+
+`track_step(state, image, tstamp, params, hyper, *, cfg)` does, inside one program:
+image checks → operator features → motion filter → (keyframe?) insertion → warmup
+initialisation or the per-keyframe frontend step → global BA every `global_every` keyframes once
+`count > frontend_window` (`lax.cond`). Keyframe insertion, removal, edge changes and global BA
+change no shape, so `jax.jit(track_step)` compiles once (`track_sequence` checks it).
+
+Bad input never crashes and never leaves NaN in the state:
+* a non-finite or blank image, or a frame the operator cannot match to the last keyframe
+  (mean confidence below `motion_filter.MIN_CONFIDENCE`, e.g. a sudden jump), is skipped
+  (`skipped`); a frame identical to the previous one is counted in `duplicate` (and is no
+  keyframe: its flow is 0);
+* a new keyframe whose frontend step ends with non-finite poses or with almost no confident
+  pixel on its edges is rolled back (`tracking_lost`) and tracking continues from the previous
+  keyframes.
+
+`finish(state, ...)` runs the final global BA; `track_sequence` then fills non-keyframe poses
+(`filler.fill_trajectory`) and returns every frame's camera→world pose.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as onp
+from tqdm import tqdm
+
+from igslam_jax.config import Hyper, SlamConfig
+from igslam_jax.errors import UserError
+from igslam_jax.geometry import lie
+from igslam_jax.tracking import filler, frontend, motion_filter, operator
+from igslam_jax.tracking.state import TrackerState, init_edges, init_keyframes, to_uint8
+
+BLANK_STD = 1e-3  # image standard deviation below which a frame is blank
+DUPLICATE_TOL = 1e-6  # max |Δ| to the previous frame below which it is a duplicate
+LOST_CONFIDENCE = 0.02  # mean weight on the new keyframe's edges below which tracking is lost
+
+COUNTERS = (
+    "frames", "keyframes_added", "removed", "skipped", "duplicate", "tracking_lost",
+    "kf_overflow", "edge_overflow", "global_edge_overflow", "ill_conditioned", "global_ba_runs",
+)  # fmt: skip
+DIAGNOSTICS = ("ba_cost", "mean_weight", "flow", "confidence")
+
+
+def _init_metrics() -> dict[str, jax.Array]:
+    m = {k: jnp.zeros((), jnp.int32) for k in COUNTERS}
+    m.update({k: jnp.zeros((), jnp.float32) for k in DIAGNOSTICS})
+    return m
+
+
+def init_state(cfg: SlamConfig, params: Any = None) -> TrackerState:
+    """An empty tracker for the configured working resolution and operator."""
+    tc, cam = cfg.tracking, cfg.camera
+    operator.check_operator(tc.update_operator, params)
+    H, W = cam.H_out, cam.W_out
+    if H % 8 or W % 8:
+        raise UserError(f"config keys 'camera.H_out/W_out': must be multiples of 8, got {H}x{W}")
+    nw = frontend.window_size(cfg)
+    if tc.kf_max < nw:
+        raise UserError(
+            f"config key 'tracking.kf_max': must be >= frontend_window + {frontend.WINDOW_MARGIN}"
+            f" = {nw}, got {tc.kf_max}"
+        )
+    if tc.warmup < 4 or tc.warmup > tc.frontend_window:
+        raise UserError(
+            f"config key 'tracking.warmup': must be in [4, frontend_window], got {tc.warmup}"
+        )
+    blank = jnp.zeros((H, W, 3), jnp.float32)
+    feats = operator.encode(tc.update_operator, params, blank)
+    h, w = H // 8, W // 8
+    e_max = frontend.edge_capacity(cfg)
+    return TrackerState(
+        kf=init_keyframes(tc.kf_max, H, W, feats, cam.intrinsics_out()),
+        edges=init_edges(e_max, h, w),
+        net=jnp.zeros((e_max, h, w, operator.hidden_channels(tc.update_operator)), jnp.float32),
+        last_features=feats,
+        last_image=blank,
+        initialized=jnp.zeros((), bool),
+        frames=jnp.zeros((), jnp.int32),
+        last_global=jnp.zeros((), jnp.int32),
+        metrics=_init_metrics(),
+    )
+
+
+def _bump(metrics: dict, **inc) -> dict:
+    return {k: (v + inc[k].astype(v.dtype) if k in inc else v) for k, v in metrics.items()}
+
+
+def _new_kf_confidence(state: TrackerState) -> jax.Array:
+    """Mean weight over the edges into or out of the newest keyframe."""
+    e = state.edges
+    k = state.kf.count - 1
+    touch = e.valid & ((e.ii == k) | (e.jj == k))
+    w = jnp.mean(e.weight, axis=(1, 2, 3))
+    return jnp.sum(jnp.where(touch, w, 0.0)) / jnp.maximum(jnp.sum(touch), 1)
+
+
+def _finite(state: TrackerState) -> jax.Array:
+    kf = state.kf
+    return jnp.all(jnp.isfinite(kf.poses)) & jnp.all(jnp.isfinite(kf.disps))
+
+
+def _select(pred: jax.Array, a: Any, b: Any) -> Any:
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
+
+
+def track_step(
+    state: TrackerState,
+    image: jax.Array,
+    tstamp: jax.Array,
+    params: Any,
+    hyper: Hyper,
+    *,
+    cfg: SlamConfig,
+) -> tuple[TrackerState, dict[str, jax.Array]]:
+    """Track one frame.
+
+    Args:
+        state: `TrackerState`.
+        image: (H, W, 3) float32 RGB in [0, 1] at the working resolution.
+        tstamp: () float32 seconds since the first frame.
+        params: droid parameters (None for the matcher).
+        hyper: traced knobs (`motion_thresh`, `keyframe_thresh`, `ba_lm/ep`, `global_lm/ep`).
+        cfg: static config.
+
+    Returns:
+        new state and per-frame outputs: `pose` (7,) world→camera of the newest keyframe,
+        `is_keyframe`, `skipped`, `lost` (() bool), `num_keyframes` () int32, `flow` () float.
+    """
+    tc = cfg.tracking
+    kind = tc.update_operator
+    kf_max = tc.kf_max
+    finite = jnp.all(jnp.isfinite(image))
+    image = jnp.clip(jnp.nan_to_num(image, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
+    image_ok = finite & (jnp.std(image) > BLANK_STD)
+    duplicate = (state.frames > 0) & (jnp.max(jnp.abs(image - state.last_image)) < DUPLICATE_TOL)
+    feats = operator.encode(kind, params, image)
+
+    count = state.kf.count
+    last = jnp.maximum(count - 1, 0)
+    feat_kf = jax.tree_util.tree_map(lambda x: x[last], state.kf.features)
+    dec = motion_filter.motion_filter(kind, params, feat_kf, feats, hyper.motion_thresh, image_ok)
+    first = (count == 0) & image_ok
+    want = first | ((count > 0) & dec.is_keyframe)
+    room = count < kf_max
+    insert = want & room
+
+    def add_keyframe(st: TrackerState) -> tuple[TrackerState, jax.Array]:
+        kf = frontend.insert_keyframe(st.kf, feats, to_uint8(image), tstamp, st.frames)
+        st = dataclasses.replace(st, kf=kf)
+        n = kf.count
+
+        needs = st.initialized | (n == tc.warmup)
+        new = jax.lax.cond(
+            needs,
+            lambda s: frontend.frontend_phase(s, ~s.initialized, params, hyper, cfg=cfg),
+            lambda s: s,
+            st,
+        )
+        ok = _finite(new) & (
+            ~new.initialized | (_new_kf_confidence(new) > LOST_CONFIDENCE) | ~st.initialized
+        )
+        new = _select(ok, new, st_before)
+        return new, ~ok
+
+    st_before = state
+    state, lost = jax.lax.cond(insert, add_keyframe, lambda s: (s, jnp.zeros((), bool)), state)
+
+    def run_global(s):
+        s = frontend.global_ba(s, params, hyper, cfg=cfg)
+        return dataclasses.replace(s, last_global=s.kf.count)
+
+    due = (
+        state.initialized
+        & (state.kf.count > tc.frontend_window)
+        & (state.kf.count - state.last_global >= tc.global_every)
+        & insert
+        & ~lost
+    )
+    state = jax.lax.cond(due, run_global, lambda s: s, state)
+
+    metrics = _bump(
+        state.metrics,
+        frames=jnp.ones((), bool),
+        keyframes_added=insert & ~lost,
+        skipped=dec.skipped & ~first,
+        duplicate=duplicate,
+        tracking_lost=lost,
+        kf_overflow=want & ~room,
+    )
+    metrics["flow"] = dec.flow
+    metrics["confidence"] = dec.confidence
+    state = dataclasses.replace(
+        state, metrics=metrics, frames=state.frames + 1, last_features=feats, last_image=image
+    )
+    out = dict(
+        pose=state.kf.poses[jnp.maximum(state.kf.count - 1, 0)],
+        is_keyframe=insert & ~lost,
+        skipped=dec.skipped & ~first,
+        lost=lost,
+        num_keyframes=state.kf.count,
+        flow=dec.flow,
+    )
+    return state, out
+
+
+def finish(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig) -> TrackerState:
+    """Final global BA (§7.1) when the buffer was initialised."""
+    return jax.lax.cond(
+        state.initialized,
+        lambda s: frontend.global_ba(s, params, hyper, cfg=cfg),
+        lambda s: s,
+        state,
+    )
+
+
+@dataclasses.dataclass
+class TrackResult:
+    """Host-side outcome of `track_sequence` (numpy).
+
+    Shapes (N frames, K keyframes):
+        timestamps: (N,) float64 seconds; c2w: (N, 4, 4) float64 camera→world of every frame.
+        kf_frames: (K,) int frame index of each keyframe; kf_c2w: (K, 4, 4).
+        state: final `TrackerState` (device arrays).
+        metrics: counters and timings (plain Python numbers).
+    """
+
+    timestamps: onp.ndarray
+    c2w: onp.ndarray
+    kf_frames: onp.ndarray
+    kf_c2w: onp.ndarray
+    state: TrackerState
+    metrics: dict[str, Any]
+
+
+def make_step(cfg: SlamConfig):
+    """`jax.jit` of `track_step` for one config (the state is donated)."""
+    return jax.jit(functools.partial(track_step, cfg=cfg), donate_argnums=0)
+
+
+def track_sequence(
+    cfg: SlamConfig, hyper: Hyper, dataset, params: Any = None, *, progress: bool = True
+) -> TrackResult:
+    """Track every frame of a dataset, run the final global BA and fill the trajectory.
+
+    Args:
+        cfg: static config; hyper: traced knobs; dataset: a `Dataset` (frames at the working
+            resolution); params: droid parameters when `update_operator == "droid"`.
+        progress: show a tqdm bar.
+    """
+    n = len(dataset)
+    if n == 0:
+        raise UserError(f"dataset {getattr(dataset, 'name', '')}: no frames")
+    state = init_state(cfg, params)
+    step = make_step(cfg)
+    stamps = onp.asarray(dataset.timestamps, onp.float64)
+    t_start = time.perf_counter()
+    bar = tqdm(range(n), desc="track", unit="frame", disable=not progress)
+    for i in bar:
+        frame = dataset[i]
+        img = onp.asarray(frame.image, onp.float32)
+        if img.shape != (cfg.camera.H_out, cfg.camera.W_out, 3):
+            raise UserError(
+                f"{frame.name or f'frame {i}'}: image is {img.shape}, expected "
+                f"({cfg.camera.H_out}, {cfg.camera.W_out}, 3)"
+            )
+        state, out = step(state, img, onp.float32(stamps[i] - stamps[0]), params, hyper)
+        if progress and i % 10 == 0:
+            bar.set_postfix(kf=int(out["num_keyframes"]))
+    state = jax.jit(functools.partial(finish, cfg=cfg))(state, params, hyper)
+    jax.block_until_ready(state.kf.poses)
+    t_track = time.perf_counter() - t_start
+    poses = filler.fill_trajectory(state, dataset, params, hyper, cfg=cfg)
+    t_total = time.perf_counter() - t_start
+
+    kf = jax.device_get(state.kf)
+    k = int(kf.count)
+    kf_frames = onp.asarray(kf.frame[:k])
+    c2w = onp.asarray(lie.c2w_matrix_from_pose(jnp.asarray(poses)), onp.float64)
+    metrics = {key: v.item() for key, v in jax.device_get(state.metrics).items()}
+    metrics.update(
+        num_frames=n,
+        num_keyframes=k,
+        track_seconds=t_track,
+        total_seconds=t_total,
+        fps=n / t_total,
+        compilations=int(step._cache_size()),
+    )
+    return TrackResult(
+        timestamps=stamps,
+        c2w=c2w,
+        kf_frames=kf_frames,
+        kf_c2w=c2w[kf_frames],
+        state=state,
+        metrics=metrics,
+    )
