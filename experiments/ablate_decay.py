@@ -5,7 +5,7 @@ Schedules (x6 spatial_lr_scale as the official code): constant 1.6e-6, constant 
 (GT poses + GT depth, a keyframe every --kf-every frames) with the same PRNG key; the table gives
 PSNR and depth L1 on every-5th non-keyframe frame, before and after post-processing.
 
-    python experiments/ablate_decay.py [--frames 60 --kf-every 6 --post-iters 500] \
+    python experiments/ablate_decay.py [--frames 60 --kf-every 4 --post-iters 500] \
         [--schedules const_1.6e-6,decay] [--set mapping.window_size=3 ...] [--out DIR]
 """
 
@@ -39,7 +39,7 @@ def main() -> None:
     ap.add_argument("--config", default=None)
     ap.add_argument("--set", action="append", default=[], help="config override key=value")
     ap.add_argument("--frames", type=int, default=0, help="use the first N frames (0 = all)")
-    ap.add_argument("--kf-every", type=int, default=5)
+    ap.add_argument("--kf-every", type=int, default=4)
     ap.add_argument("--post-iters", type=int, default=-1, help="-1 = mapping.post_process_iters")
     ap.add_argument("--schedules", default=",".join(SCHEDULES))
     ap.add_argument("--out", default="experiments/results")
@@ -55,6 +55,8 @@ def main() -> None:
     frames = [ds[i] for i in range(n)]
     kf_idx = list(range(0, n, args.kf_every))
     ev_idx = eval_frame_indices(n, kf_idx, every=cfg.eval.every)
+    if not ev_idx:
+        raise SystemExit("no evaluation frame: choose --kf-every that is not a divisor of 5")
     w2c = onp.stack([onp.linalg.inv(f.gt_pose) for f in frames]).astype(onp.float32)
     imgs = onp.stack([f.image for f in frames]).astype(onp.float32)
     deps = onp.stack([f.gt_depth for f in frames]).astype(onp.float32)
