@@ -15,6 +15,7 @@ The table counts compositing blocks (BLOCK x BLOCK pixels, render.BLOCK), K_TILE
 from __future__ import annotations
 
 import argparse
+import resource
 import time
 
 import jax
@@ -179,6 +180,8 @@ def main() -> None:
     print(
         "ms = median wall clock; cpu ms = median process CPU time (all threads); ratio = wall/floor"
     )
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    print(f"peak resident memory of this process: {peak:.2f} GiB")
 
 
 if __name__ == "__main__":

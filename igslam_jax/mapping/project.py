@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from igslam_jax.mapping.gaussians import GaussianBuffer
+from igslam_jax.mapping.gaussians import GaussianBuffer, quat_to_rotmat
 
 DILATION = 0.3  # added to the 2D covariance diagonal ("every Gaussian covers >= 1 pixel")
 GUARD_BAND = 1.3  # x/z, y/z are clamped to GUARD_BAND * tan(fov/2) inside the EWA Jacobian
@@ -33,17 +33,6 @@ class Projection:
     opacities: jax.Array  # (G,) sigmoid(logit) * visible
     radii: jax.Array  # (G,) int32 ceil(3 sqrt(lambda_max)); 0 = culled
     extents: jax.Array  # (G, 2) half sizes of the box where alpha >= 1/255 is possible; -1: nowhere
-
-
-def quat_to_rotmat(quats: jax.Array) -> jax.Array:
-    """(..., 4) quaternions (w, x, y, z), not necessarily unit -> (..., 3, 3) rotations."""
-    w, x, y, z = jnp.moveaxis(quats / jnp.linalg.norm(quats, axis=-1, keepdims=True), -1, 0)
-    rows = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ]
-    return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
 def project_gaussians(

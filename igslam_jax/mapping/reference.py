@@ -1,17 +1,17 @@
 """Pure-jnp tile compositor (the `reference` backend; specs/mapping.md 2.5, 3.1, 4.3).
 
-Groups of tiles (GROUP_PIXELS pixels) are composited together (`lax.map` over groups), one `lax.scan` step
-per candidate slot k (front to back), each step updating the (tiles, 256) per-pixel state exactly
-as Inria's per-pixel loop does: alpha = min(0.99, o exp(power)); skip if power > 0 or
-alpha < 1/255; stop (without compositing) once T (1 - alpha) < 1e-4. Only per-pixel state lives
-in memory, never (tiles, K, 256).
+Tiles (the renderer passes 8 x 8 blocks) are composited in groups of GROUP_PIXELS pixels
+(`lax.map` over groups), one `lax.scan` step per candidate slot k (front to back), each step
+updating the (tiles, P) per-pixel state exactly as Inria's per-pixel loop does:
+alpha = min(0.99, o exp(power)); skip if power > 0 or alpha < 1/255; stop (without compositing)
+once T (1 - alpha) < 1e-4. Only per-pixel state lives in memory, never (tiles, K, P).
 
 Gradients: `composite` has a `custom_vjp` whose backward is a second front-to-back scan using
 the closed forms of specs/mapping.md 3.1 (it needs only the forward outputs C, D, T_final), so
-reverse mode costs about two forward passes instead of autodiff's residual stacks (measured 10x
-slower). The alpha clamp gets its true derivative (zero where o exp(power) > 0.99, as gsplat;
-Inria passes it straight through). `composite_autodiff` is the same forward without the custom
-rule: forward-mode capable, used to test the custom backward.
+reverse mode costs about two forward passes instead of autodiff's residual stacks (measured
+~5x slower at 320 x 240). The alpha clamp gets its true derivative (zero where
+o exp(power) > 0.99, as gsplat; Inria passes it straight through). `composite_autodiff` is the
+same forward without the custom rule: forward-mode capable, used to test the custom backward.
 
 Candidate features (last axis of `feats`, F = 10): mean x, mean y, conic qa, qb, qc, opacity,
 r, g, b, depth.
@@ -23,10 +23,11 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from igslam_jax.mapping.project import ALPHA_MIN
+
 ALPHA_MAX = 0.99
-ALPHA_MIN = 1.0 / 255.0
 T_MIN = 1e-4
-N_FEATS = 10
+N_FEATS = 10  # candidate feature layout, see the module docstring
 GROUP_PIXELS = 8192  # pixels composited together per scan; keeps the per-step state in cache
 
 
