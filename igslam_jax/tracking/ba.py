@@ -132,13 +132,14 @@ def linearize(
     Jc = Jc.reshape(e, p, 2, 12)
     Jz = jnp.where(keep, Jz, 0.0).reshape(e, p, 2)
 
+    # explicit matmuls / two-term sums: XLA:CPU runs these far faster than the einsums
     WJ = W[..., None] * Jc  # (E, P, 2, 12)
-    WJf = WJ.reshape(e, p * 2, 12)
-    H = jnp.einsum("exa,exb->eab", WJf, Jc.reshape(e, p * 2, 12))  # (E, 12, 12)
-    g = jnp.einsum("exa,ex->ea", WJf, r.reshape(e, p * 2))  # (E, 12)
-    Ez = jnp.einsum("epca,epc->eap", WJ, Jz)  # (E, 12, P)
-    Cz = jnp.sum(W * Jz * Jz, axis=-1)  # (E, P)
-    wz = jnp.sum(W * Jz * r, axis=-1)  # (E, P)
+    WJt = WJ.reshape(e, p * 2, 12).transpose(0, 2, 1)  # (E, 12, 2P)
+    H = jnp.matmul(WJt, Jc.reshape(e, p * 2, 12))  # (E, 12, 12)
+    g = jnp.matmul(WJt, r.reshape(e, p * 2, 1))[..., 0]  # (E, 12)
+    Ez = (WJ[:, :, 0] * Jz[..., 0, None] + WJ[:, :, 1] * Jz[..., 1, None]).transpose(0, 2, 1)
+    Cz = W[..., 0] * Jz[..., 0] ** 2 + W[..., 1] * Jz[..., 1] ** 2  # (E, P)
+    wz = W[..., 0] * Jz[..., 0] * r[..., 0] + W[..., 1] * Jz[..., 1] * r[..., 1]  # (E, P)
 
     src = jnp.where(valid, ii_c, n)  # out-of-range: dropped by every scatter below
     dst = jnp.where(valid, jj_c, n)
@@ -154,14 +155,24 @@ def linearize(
         .at[dst]
         .add(g[:, 6:], mode="drop")
     )
-    C = jnp.zeros((n, p), dtype).at[src].add(Cz, mode="drop") + eta.reshape(n, p)
-    wd = jnp.zeros((n, p), dtype).at[src].add(wz, mode="drop")
-    Ei = jnp.zeros((n, 6, p), dtype).at[src].add(Ez[:, :6], mode="drop")
+    # per-pixel sums by source frame as gathers over the (N, D) edge table (row copies; XLA:CPU
+    # scatters of (E, 6, P) rows are slow); empty slots gather zeros
+    edge_of = (
+        jnp.full((n, max_degree), e, jnp.int32)
+        .at[src, slot]
+        .set(jnp.arange(e, dtype=jnp.int32), mode="drop")
+    )
 
-    B = jnp.zeros((n, max_degree + 1, 6, p), dtype).at[:, 0].set(Ei)
-    B = B.at[src, 1 + slot].set(Ez[:, 6:], mode="drop")
-    pid = jnp.zeros((n, max_degree + 1), jnp.int32).at[:, 0].set(jnp.arange(n, dtype=jnp.int32))
-    pid = pid.at[src, 1 + slot].set(jj_c.astype(jnp.int32), mode="drop")
+    def gather(x: jax.Array) -> jax.Array:  # (E, ...) -> (N, D, ...)
+        return jnp.take(x, edge_of, axis=0, mode="fill", fill_value=0)
+
+    C = jnp.sum(gather(Cz), axis=1) + eta.reshape(n, p)
+    wd = jnp.sum(gather(wz), axis=1)
+    Ei = jnp.sum(gather(Ez[:, :6]), axis=1)  # (N, 6, P)
+    B = jnp.concatenate([Ei[:, None], gather(Ez[:, 6:])], axis=1)  # (N, D+1, 6, P)
+    pid = jnp.concatenate(
+        [jnp.arange(n, dtype=jnp.int32)[:, None], gather(jj_c.astype(jnp.int32))], 1
+    )
     return Linearization(
         A=A,
         v=v,
@@ -213,10 +224,10 @@ def reduced_system(
     Bf = jnp.where(free[lin.pid][..., None, None], lin.B, 0.0)  # (N, D+1, 6, P)
     k, d1, _, p = Bf.shape
     Bm = Bf.reshape(k, d1 * 6, p)
-    G = jnp.einsum("kmp,knp->kmn", Bm * q[:, None, :], Bm).reshape(k, d1, 6, d1, 6)
+    G = jnp.matmul(Bm * q[:, None, :], Bm.transpose(0, 2, 1)).reshape(k, d1, 6, d1, 6)
     G = G.transpose(0, 1, 3, 2, 4)  # (N, D+1, D+1, 6, 6)
     S = A.at[lin.pid[:, :, None], lin.pid[:, None, :]].add(-G)
-    bq = jnp.einsum("kaip,kp->kai", Bf, q * lin.w)  # (N, D+1, 6)
+    bq = jnp.matmul(Bm, (q * lin.w)[..., None]).reshape(k, d1, 6)
     b = v.at[lin.pid].add(-bq)
     del n
     return _dense(S), b.reshape(-1)
@@ -272,7 +283,9 @@ def solve_step(
         first_free = jnp.argmax(free)
         xb = jnp.where((jnp.arange(n) == first_free)[:, None], 0.0, xi)
     q = _safe_inverse(lin.C)
-    Exi = jnp.einsum("kaip,kai->kp", lin.B, jnp.where(free[lin.pid][..., None], xb[lin.pid], 0.0))
+    xk = jnp.where(free[lin.pid][..., None], xb[lin.pid], 0.0)  # (N, D+1, 6)
+    k, d1, _, p = lin.B.shape
+    Exi = jnp.matmul(xk.reshape(k, 1, d1 * 6), lin.B.reshape(k, d1 * 6, p))[:, 0]  # (N, P)
     delta = q * (lin.w - Exi)
     return xi, delta, metrics
 

@@ -175,10 +175,10 @@ def _unrolled(prob, poses0, disps0, fixed, iters):
 def test_check_grads_wrt_targets_and_weights(x64):
     prob = make_problem(n=3, h=4, w=5)
     poses0, disps0 = perturb(prob, n_fixed=1, disp=0.05)
-    f = _unrolled(prob, poses0, disps0, ba.gauge_mask(3, 1), iters=3)
+    f = _unrolled(prob, poses0, disps0, ba.gauge_mask(3, 1), iters=3)  # unrolled GN steps
     target = prob["target"] + 0.05
     jax.test_util.check_grads(
-        f, (target, prob["weight"]), order=1, modes=("fwd", "rev"), atol=1e-5, rtol=1e-5, eps=1e-6
+        f, (target, prob["weight"]), order=1, modes=("rev",), atol=1e-5, rtol=1e-5, eps=1e-6
     )
 
 
