@@ -1,0 +1,61 @@
+"""Pallas forward (interpret mode) vs the reference backend and the brute-force oracle."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from pallas_scenes import INTR, G, H, W, buffer, oracle, render_one, scene
+
+from igslam_jax.mapping.binning import sort_pairs
+from igslam_jax.mapping.project import project_gaussians
+
+CASES = ("random", "empty_tiles", "saturated_tile", "over_k", "invalid", "behind_near")
+
+
+def _tile_counts(buf):
+    proj = project_gaussians(
+        buf, jnp.eye(4), jnp.asarray(INTR, jnp.float32), width=W, height=H, near=0.01
+    )
+    pairs = sort_pairs(
+        proj.means2d, proj.radii, proj.depths, width=W, height=H, tile=16, max_pairs=8 * G
+    )
+    return np.asarray(pairs.counts)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_forward_matches_reference(case):
+    fields = scene(case)
+    buf = buffer(fields)
+    ref, pal = render_one(buf, "reference"), render_one(buf, "pallas")
+    assert int(ref.overflow) == 0 and int(pal.overflow) == 0
+    for name in ("colors", "alphas"):
+        np.testing.assert_allclose(getattr(pal, name), getattr(ref, name), atol=1e-5, err_msg=name)
+    np.testing.assert_allclose(pal.depths, ref.depths, atol=1e-5 * float(ref.depths.max()) + 1e-7)
+    np.testing.assert_array_equal(pal.touched, ref.touched)
+    np.testing.assert_array_equal(pal.radii, ref.radii)
+    np.testing.assert_array_equal(pal.means2d, ref.means2d)
+
+    # The independent oracle (float64, per pixel, no candidate lists).
+    color, depth, alpha, touched = oracle(fields)
+    np.testing.assert_allclose(pal.colors, color, atol=1e-5)
+    np.testing.assert_allclose(pal.alphas, alpha, atol=1e-5)
+    np.testing.assert_allclose(pal.depths, depth, atol=1e-5 * depth.max() + 1e-7)
+    np.testing.assert_array_equal(np.asarray(pal.touched)[: len(touched)], touched)
+
+    # Each case exercises what it is named after.
+    counts = _tile_counts(buf).reshape(2, 3)
+    alpha_np = np.asarray(pal.alphas)
+    if case == "empty_tiles":
+        assert (counts[:, 2] == 0).all() and (alpha_np[:, 32:] == 0).all()
+        assert (counts[:, 0] > 0).all()
+    if case == "saturated_tile":
+        assert (1.0 - alpha_np[:16, 16:32] < 1e-3).mean() > 0.9  # T < 1e-3: early exit reached
+    if case == "over_k":
+        assert counts[0, 0] > 160  # far more records than chunks of 16 / a K of 128
+    if case in ("invalid", "behind_near"):
+        clean = render_one(buffer({k: v[:150] for k, v in fields.items()}), "pallas")
+        np.testing.assert_array_equal(pal.colors, clean.colors)
+        np.testing.assert_array_equal(pal.touched, clean.touched)
+    if case != "empty_tiles":
+        assert alpha_np.max() > 0.5
