@@ -48,7 +48,7 @@ def tile_overflow(pairs: TilePairs) -> jax.Array:
     return jnp.sum(present < pairs.counts).astype(jnp.int32)
 
 
-def _layout(feats: jax.Array, ids: jax.Array, start: jax.Array):
+def pair_records(feats: jax.Array, ids: jax.Array, start: jax.Array):
     """Sorted pair records (F, E_PAD) float32 and their segment ids (E_PAD,) (G on padding)."""
     g, e_cap = feats.shape[0], ids.shape[0]
     e_pad = padded_pairs(e_cap)
@@ -60,7 +60,7 @@ def _layout(feats: jax.Array, ids: jax.Array, start: jax.Array):
 
 
 def _forward(st: _Static, feats, ids, start):
-    records, seg = _layout(feats, ids, start)
+    records, seg = pair_records(feats, ids, start)
     rgb, depth, trans, last, counts = forward_call(
         start,
         records,
