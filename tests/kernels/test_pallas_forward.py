@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 from pallas_scenes import INTR, G, H, W, buffer, oracle, render_one, scene
 
+from igslam_jax.config import load_config
 from igslam_jax.mapping.binning import sort_pairs
+from igslam_jax.mapping.mapper import _render_kw
 from igslam_jax.mapping.project import project_gaussians
+from igslam_jax.mapping.render import render
 
 CASES = ("random", "empty_tiles", "saturated_tile", "over_k", "invalid", "behind_near")
 
@@ -59,3 +62,12 @@ def test_forward_matches_reference(case):
         np.testing.assert_array_equal(pal.touched, clean.touched)
     if case != "empty_tiles":
         assert alpha_np.max() > 0.5
+
+
+def test_mapper_config_selects_pallas():
+    cfg = load_config(None, ["mapping.backend=pallas", f"mapping.k_tile={G}"])
+    kw = _render_kw(cfg.mapping, H, W)  # what the mapper passes to render
+    assert kw["backend"] == "pallas"
+    buf = buffer(scene("random"))
+    out = render(buf, jnp.eye(4), jnp.asarray(INTR, jnp.float32), **kw)
+    np.testing.assert_allclose(out.colors, render_one(buf, "reference").colors, atol=1e-5)
