@@ -61,7 +61,7 @@ def pair_records(feats: jax.Array, ids: jax.Array, start: jax.Array):
 
 def _forward(st: _Static, feats, ids, start):
     records, seg = pair_records(feats, ids, start)
-    rgb, depth, trans, last, counts = forward_call(
+    r, g, b, depth, trans, last, counts = forward_call(
         start,
         records,
         width=st.width,
@@ -70,7 +70,7 @@ def _forward(st: _Static, feats, ids, start):
         interpret=st.interpret,
     )
     touched = jax.ops.segment_sum(counts, seg, num_segments=st.capacity).astype(jnp.float32)
-    out = (jnp.moveaxis(rgb, 1, 2), depth, 1.0 - trans, touched)
+    out = (jnp.stack([r, g, b], -1), depth, 1.0 - trans, touched)
     return out, (records, seg, start, trans, last, jnp.zeros((0,), feats.dtype))
 
 
@@ -87,7 +87,7 @@ def _rasterize_bwd(st: _Static, res, cts):
         records,
         trans,
         last,
-        jnp.moveaxis(g_color, 2, 1).astype(jnp.float32),
+        *(g_color[..., c].astype(jnp.float32) for c in range(3)),
         g_depth.astype(jnp.float32),
         g_alpha.astype(jnp.float32),
         width=st.width,

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from igslam_jax.kernels.rasterize.forward import (
     CHUNK,
+    COMPILER_PARAMS,
     N_FEATS,
     load_record,
     record_alpha,
@@ -41,7 +42,9 @@ def _kernel(
     rec_ref,
     trans_ref,
     last_ref,
-    g_rgb_ref,
+    g_r_ref,
+    g_g_ref,
+    g_b_ref,
     g_depth_ref,
     g_alpha_ref,
     grad_ref,
@@ -61,7 +64,7 @@ def _kernel(
     n_p = tile * tile
 
     last = last_ref[0, :]
-    g_r, g_g, g_b = g_rgb_ref[0, 0, :], g_rgb_ref[0, 1, :], g_rgb_ref[0, 2, :]
+    g_r, g_g, g_b = g_r_ref[0, :], g_g_ref[0, :], g_b_ref[0, :]
     g_d = g_depth_ref[0, :]
     g_a_tf = g_alpha_ref[0, :] * trans_ref[0, :]  # g_A T_final
     n_chunks = (jnp.max(last) + CHUNK - 1) // CHUNK
@@ -116,7 +119,9 @@ def backward_call(
     records: jax.Array,
     trans: jax.Array,
     last: jax.Array,
-    g_rgb: jax.Array,
+    g_r: jax.Array,
+    g_g: jax.Array,
+    g_b: jax.Array,
     g_depth: jax.Array,
     g_alpha: jax.Array,
     *,
@@ -130,7 +135,7 @@ def backward_call(
     Args:
         start: (n_tiles + 1,) int32 CSR offsets; records: (F, E_PAD) float32 pair records.
         trans: (n_tiles, P) forward final transmittance; last: (n_tiles, P) int32 forward `last`.
-        g_rgb: (n_tiles, 3, P), g_depth: (n_tiles, P), g_alpha: (n_tiles, P) cotangents.
+        g_r, g_g, g_b, g_depth, g_alpha: (n_tiles, P) cotangents of the forward outputs.
         width, height, tile: static sizes; interpret: Pallas interpret mode (CPU).
 
     Returns:
@@ -147,13 +152,10 @@ def backward_call(
         in_specs=[
             pl.BlockSpec(),  # whole arrays, indexed by the kernel
             pl.BlockSpec(),
-            pix,
-            pix,
-            pl.BlockSpec((1, 3, n_p), lambda t: (t, 0, 0)),
-            pix,
-            pix,
+            *[pix] * 7,
         ],
         out_specs=pl.BlockSpec(),
         interpret=interpret,
+        compiler_params=COMPILER_PARAMS,
         name="rasterize_backward",
-    )(start, records, trans, last, g_rgb, g_depth, g_alpha)
+    )(start, records, trans, last, g_r, g_g, g_b, g_depth, g_alpha)

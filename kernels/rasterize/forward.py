@@ -29,6 +29,7 @@ from jax.experimental.pallas import triton as plt
 from igslam_jax.mapping.reference import ALPHA_MAX, ALPHA_MIN, T_MIN
 
 N_FEATS = 10  # record length (layout in the module docstring)
+COMPILER_PARAMS = plt.CompilerParams(num_warps=8, num_stages=1)  # GPU: the Triton backend
 CHUNK = 16  # records per early-exit check; also the granularity of the count stores
 
 
@@ -92,7 +93,9 @@ def zero_fill(ref, lo, hi, rows: int | None = None):
 def _kernel(
     start_ref,
     rec_ref,
-    rgb_ref,
+    r_ref,
+    g_ref,
+    b_ref,
     depth_ref,
     trans_ref,
     last_ref,
@@ -136,7 +139,7 @@ def _kernel(
 
     def more(carry):
         s, state = carry
-        return (s < end) & jnp.any(state[1])
+        return (s < end) & (jnp.max(state[1].astype(jnp.int32)) > 0)
 
     zeros = jnp.zeros((n_p,), jnp.float32)
     state = (jnp.ones((n_p,), jnp.float32), jnp.ones((n_p,), bool), zeros, zeros, zeros, zeros)
@@ -144,9 +147,9 @@ def _kernel(
         more, chunk, (begin, (*state, jnp.zeros((n_p,), jnp.int32)))
     )
     zero_fill(count_ref, jnp.minimum(s, end), own_end)
-    rgb_ref[0, 0, :] = r
-    rgb_ref[0, 1, :] = g
-    rgb_ref[0, 2, :] = b
+    r_ref[0, :] = r
+    g_ref[0, :] = g
+    b_ref[0, :] = b
     depth_ref[0, :] = depth
     trans_ref[0, :] = trans
     last_ref[0, :] = last
@@ -170,7 +173,7 @@ def forward_call(
         interpret: run the kernel in Pallas interpret mode (CPU).
 
     Returns:
-        rgb (n_tiles, 3, P), depth (n_tiles, P), trans (n_tiles, P) final transmittance,
+        r, g, b (n_tiles, P) colour, depth (n_tiles, P), trans (n_tiles, P) final transmittance,
         last (n_tiles, P) int32 1 + local index of the last composited record (0: none),
         counts (E_PAD,) int32 in-image pixels each pair slot was composited at.
     """
@@ -181,8 +184,7 @@ def forward_call(
     return pl.pallas_call(
         kernel,
         out_shape=(
-            jax.ShapeDtypeStruct((n_tiles, 3, n_p), jnp.float32),
-            jax.ShapeDtypeStruct((n_tiles, n_p), jnp.float32),
+            *[jax.ShapeDtypeStruct((n_tiles, n_p), jnp.float32)] * 4,
             jax.ShapeDtypeStruct((n_tiles, n_p), jnp.float32),
             jax.ShapeDtypeStruct((n_tiles, n_p), jnp.int32),
             jax.ShapeDtypeStruct((e_pad,), jnp.int32),
@@ -193,12 +195,10 @@ def forward_call(
             pl.BlockSpec(),
         ],
         out_specs=[
-            pl.BlockSpec((1, 3, n_p), lambda t: (t, 0, 0)),
-            pix,
-            pix,
-            pix,
+            *[pix] * 6,
             pl.BlockSpec(),
         ],
         interpret=interpret,
+        compiler_params=COMPILER_PARAMS,
         name="rasterize_forward",
     )(start, records)

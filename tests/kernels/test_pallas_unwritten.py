@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -47,7 +45,7 @@ def test_interpret_mode_poisons_unwritten_outputs():
     assert _unwritten(f) == 8 and _unwritten(i) == 8
 
 
-@functools.partial(jax.jit, static_argnames=())
+@jax.jit
 def _kernels(buf, cot):
     intr = jnp.asarray(INTR, jnp.float32)
     proj = project_gaussians(buf, jnp.eye(4), intr, width=W, height=H, near=0.01)
@@ -66,9 +64,9 @@ def _kernels(buf, cot):
     )
     records, _ = pair_records(feats, pairs.ids, pairs.start)
     kw = dict(width=W, height=H, tile=16, interpret=True)
-    rgb, depth, trans, last, counts = forward_call(pairs.start, records, **kw)
-    grads = backward_call(pairs.start, records, trans, last, *cot, **kw)
-    return pairs, (rgb, depth, trans, last, counts), grads
+    fwd = forward_call(pairs.start, records, **kw)
+    grads = backward_call(pairs.start, records, fwd[4], fwd[5], *cot, **kw)
+    return pairs, fwd, grads
 
 
 def test_every_pixel_and_pair_record_written():
@@ -80,26 +78,23 @@ def test_every_pixel_and_pair_record_written():
         wall, gaussians(40, rng, u=(3, 12), z=(1.5, 4.0), sigma=(0.01, 0.03))
     )
     n_tiles, n_p = 6, 256
-    cot = (
-        jnp.asarray(rng.normal(size=(n_tiles, 3, n_p)), jnp.float32),
-        jnp.asarray(rng.normal(size=(n_tiles, n_p)), jnp.float32),
-        jnp.asarray(rng.normal(size=(n_tiles, n_p)), jnp.float32),
-    )
+    cot = tuple(jnp.asarray(rng.normal(size=(n_tiles, n_p)), jnp.float32) for _ in range(5))
     pairs, fwd, grads = _kernels(buffer(fields), cot)
     start = np.asarray(pairs.start)
     present = np.diff(start)
-    last = np.asarray(fwd[3])
+    last = np.asarray(fwd[5])
     # The scene has what the test is about: empty tiles, a tile that stops early (its last
     # contributor is before the end of its range), and padding slots after the last range.
     assert (present == 0).sum() >= 2
     assert (last.max(1) < present).any()
     assert start[-1] < MAX_PAIRS
-    for name, out in zip(("rgb", "depth", "trans", "last", "counts"), fwd, strict=True):
+    names = ("r", "g", "b", "depth", "trans", "last", "counts")
+    for name, out in zip(names, fwd, strict=True):
         assert _unwritten(out) == 0, name
     assert _unwritten(grads) == 0
     # Spot-check what was written: nothing past a tile's last contributor gets counts or
     # gradients, and padding is zero.
-    counts, grads = np.asarray(fwd[4]), np.asarray(grads)
+    counts, grads = np.asarray(fwd[6]), np.asarray(grads)
     assert (counts[start[-1] :] == 0).all() and (grads[:, start[-1] :] == 0).all()
     for t in range(n_tiles):
         stop = start[t] + last[t].max()
