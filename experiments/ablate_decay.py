@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import time
 from pathlib import Path
 
@@ -45,6 +46,8 @@ def main() -> None:
     ap.add_argument("--out", default="experiments/results")
     args = ap.parse_args()
 
+    cache = os.environ.get("IGSLAM_JAX_CACHE", os.path.expanduser("~/.cache/igslam_jax/xla"))
+    jax.config.update("jax_compilation_cache_dir", cache)
     cfg = load_config(args.config, args.set)
     if args.post_iters >= 0:
         cfg = dataclasses.replace(
