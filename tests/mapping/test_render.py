@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from bruteforce import block_counts
+from bruteforce import block_counts, listed
 from bruteforce import render as bruteforce_render
 from jax.test_util import check_grads
 
@@ -235,3 +235,25 @@ def test_custom_vjp_equals_autodiff():
         a, b = getattr(g1, k), getattr(g2, k)
         np.testing.assert_allclose(a, b, atol=1e-5 * float(jnp.abs(b).max()), err_msg=k)
         assert np.all(np.asarray(a)[60:] == 0)  # free slots get exactly zero gradient
+
+
+def test_pair_buffer_overflow_is_counted():
+    # Pairs are emitted nearest Gaussian first (row-major over its blocks) and cut at max_pairs.
+    fields = _scene(300, seed=10)
+    max_pairs = 700
+    out = _render(_buffer(fields), max_pairs=max_pairs)
+    _, _, _, _, proj = _oracle(fields)
+    bx, by = math.ceil(W / 8), math.ceil(H / 8)
+    counts = np.zeros(by * bx, np.int64)
+    kept = np.zeros(by * bx, np.int64)
+    emitted = 0
+    vis = np.nonzero(proj["radius"] > 0)[0]
+    for i in vis[np.argsort(proj["z"][vis], kind="stable")]:
+        hit = np.zeros((by * 8, bx * 8), bool)
+        hit[:H, :W] = listed(proj, i, W, H)
+        blocks = np.flatnonzero(hit.reshape(by, 8, bx, 8).any((1, 3)))
+        counts[blocks] += 1
+        kept[blocks[: max(0, max_pairs - emitted)]] += 1
+        emitted += len(blocks)
+    assert emitted > max_pairs
+    assert int(out.overflow) == int((np.minimum(kept, K) < counts).sum()) > 0
