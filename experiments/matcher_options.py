@@ -47,8 +47,8 @@ OPTIONS = {
 }
 
 
-def gt_correspondences(fi, fj) -> tuple[onp.ndarray, onp.ndarray]:
-    """True full-res target (h, w, 2) and co-visibility mask (h, w) of the grid pixels, i → j."""
+def gt_correspondences(fi, fj) -> tuple[onp.ndarray, onp.ndarray, onp.ndarray]:
+    """True full-res targets (h, w, 2), co-visible and in-view masks (h, w) of grid pixels, i → j."""
     hgt, wid = fi.gt_depth.shape
     fx, fy, cx, cy = fi.intrinsics
     v, u = onp.mgrid[0:hgt:GRID, 0:wid:GRID].astype(onp.float64)
@@ -66,11 +66,15 @@ def gt_correspondences(fi, fj) -> tuple[onp.ndarray, onp.ndarray]:
         for dx in (0, 1):
             d = fj.gt_depth[y0 + dy, x0 + dx]
             rel_err = onp.minimum(rel_err, onp.abs(d - zj) / onp.maximum(zj, 1e-6))
-    return onp.stack([x, y], -1), in_view & (rel_err < 0.02)
+    return onp.stack([x, y], -1), in_view & (rel_err < 0.02), in_view
 
 
 def _stats(err: onp.ndarray) -> str:
     return f"{onp.median(err):5.2f} / {err.mean():5.2f} / {onp.percentile(err, 90):5.2f}"
+
+
+def _mean(x: onp.ndarray) -> float:
+    return float(x.mean()) if x.size else float("nan")
 
 
 def _dis(fi, fj) -> onp.ndarray:
@@ -136,20 +140,27 @@ def main() -> None:
         return jax.tree.map(lambda *a: jnp.stack(a), *(fn(jnp.asarray(frame(k).image)) for k in ks))
 
     print(
+        "w-EPE: weight-averaged EPE of (a); w cov / occ / out: mean weight of (a) on co-visible, "
+        "occluded (in view, depth disagrees) and out-of-view points"
+    )
+    print(
         f"synthetic seed {cfg.data.synthetic.seed}, {wid}x{hgt}, grid {w}x{h}; EPE full-res px "
         "median / mean / p90 on co-visible points; w = mean weight; rho = Spearman(w, EPE)"
     )
     header = (
-        f"{'option':30s} {'gap':>3s} {'E':>3s} {'flow':>5s} | {'(a) zero-flow start':21s} | "
-        f"{'(b) GT + 1 grid px':21s} | {'ms':>7s} | {'w covis':>7s} {'w other':>7s} "
-        f"{'rho':>6s}"
+        f"{'option':32s} {'gap':>3s} {'E':>3s} {'flow':>5s} | {'(a) zero-flow start':21s} "
+        f"{'w-EPE':>5s} | {'(b) GT + 1 grid px':21s} | {'ms':>7s} | {'w cov':>5s} {'w occ':>5s} "
+        f"{'w out':>5s} {'rho':>5s}"
     )
     print(header)
     print("-" * len(header))
     for gap in gaps:
         pairs = [(i, i + gap) for i in range(0, len(ds) - gap, args.step)]
-        gts, covis = zip(*(gt_correspondences(frame(i), frame(j)) for i, j in pairs), strict=True)
-        gt, covis = onp.stack(gts), onp.stack(covis)
+        gts, covis, views = zip(
+            *(gt_correspondences(frame(i), frame(j)) for i, j in pairs), strict=True
+        )
+        gt, covis, views = onp.stack(gts), onp.stack(covis), onp.stack(views)
+        occl = views & ~covis
         e = len(pairs)
         valid = jnp.ones((e,), bool)
         zero = jnp.broadcast_to(grid, (e, h, w, 2))
@@ -173,18 +184,20 @@ def main() -> None:
                 ms.append(1e3 * (time.perf_counter() - t0))
             err_a, wt_a = row[0]
             rho = spearmanr(wt_a[covis], err_a[covis]).statistic
+            wmean = (wt_a * err_a)[covis].sum() / max(wt_a[covis].sum(), 1e-9)
             print(
-                f"{name:30s} {gap:3d} {e:3d} {mag:5.1f} | {_stats(err_a[covis]):21s} | "
-                f"{_stats(row[1][0][covis]):21s} | {onp.median(ms):7.1f} | "
-                f"{wt_a[covis].mean():7.3f} {wt_a[~covis].mean():7.3f} {rho:6.2f}"
+                f"{name:32s} {gap:3d} {e:3d} {mag:5.1f} | {_stats(err_a[covis]):21s} "
+                f"{wmean:5.2f} | {_stats(row[1][0][covis]):21s} | {onp.median(ms):7.1f} | "
+                f"{wt_a[covis].mean():5.3f} {_mean(wt_a[occl]):5.3f} {_mean(wt_a[~views]):5.3f} "
+                f"{rho:5.2f}"
             )
         t0 = time.perf_counter()
         dis = onp.stack([_dis(frame(i), frame(j)) for i, j in pairs])
         ms = 1e3 * (time.perf_counter() - t0)
         err = onp.linalg.norm(dis - gt, axis=-1)
         print(
-            f"{'OpenCV DIS medium (host)':30s} {gap:3d} {e:3d} {mag:5.1f} | "
-            f"{_stats(err[covis]):21s} | {'(same as a)':21s} | {ms:7.1f} |"
+            f"{'OpenCV DIS medium (host)':32s} {gap:3d} {e:3d} {mag:5.1f} | "
+            f"{_stats(err[covis]):21s} {'':5s} | {'(same as a)':21s} | {ms:7.1f} |"
         )
 
 

@@ -2,19 +2,24 @@
 
 Same interface as DROID's update operator: for every grid pixel of each edge (i → j) it returns a
 flow revision Δ (target = coords1 + Δ, 1/8-grid px) and a 2-channel confidence weight in [0, 1],
-and `matcher_damping` gives the damping η. No learned parameters. Two stages per edge:
+and `matcher_damping` gives the damping η. No learned parameters.
 
-1. Correlation search (robust to large errors): the DROID-shaped correlation pyramid
-   (`corr.corr_pyramid`) of the normalised-patch descriptors of i and j (an NCC volume), searched
-   coarse to fine from `coords1`: at level l the 7×7 radius-3 lookup is taken around the current
-   estimate, and the estimate moves to the soft-argmax of the 3×3 neighbourhood of the peak.
-2. Lucas–Kanade refinement (sub-pixel precision): translational inverse-compositional LK of a
-   (2r+1)² window around each grid pixel (8u, 8v) of i, coarse to fine over the grayscale pyramid,
-   zero-mean (robust to brightness offsets), Gaussian-weighted window.
+Default: pyramidal Lucas–Kanade. Translational inverse-compositional LK of a Gaussian-weighted
+(2r+1)² window around each grid pixel (8u, 8v) of i, zero-mean (robust to brightness offsets),
+coarse to fine over the 4-level grayscale pyramid (level 3 = 1/8 resolution, so a start several
+grid pixels off still converges), starting from `coords1`.
 
-Confidence = in-view mask · texture (smallest eigenvalue of the LK normal matrix) · photometric
-agreement (zero-mean NCC of the final window), optionally · forward–backward consistency (LK from
-the target back into i must land on the grid pixel). Both channels get the same weight.
+Option `search=True` (features with `search_levels > 0`): also a coarse-to-fine correlation
+search on DROID-shaped correlation volumes (`corr.corr_pyramid` / `corr_lookup`) of normalised
+blurred-patch descriptors (an NCC volume per level; at level l the 7×7 radius-3 window around the
+estimate, soft-argmax over the 3×3 neighbourhood of its peak), then LK from that estimate too,
+keeping per pixel the result with the higher NCC. On the synthetic scene it does not beat plain
+pyramidal LK (experiments/matcher_options.py), so it is off by default.
+
+Confidence = in-view mask · texture (smallest eigenvalue of the level-0 LK normal matrix) ·
+photometric agreement (zero-mean NCC of the final window), optionally · forward–backward
+consistency (`forward_backward=True`: LK from the target back into i must land on the grid
+pixel). Both channels get the same weight.
 
 Static knobs (keyword arguments with defaults) are listed in `matcher_update`.
 """
