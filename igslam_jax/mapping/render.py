@@ -28,7 +28,7 @@ from igslam_jax.mapping.binning import bin_gaussians, default_max_pairs, sort_pa
 from igslam_jax.mapping.gaussians import GaussianBuffer
 from igslam_jax.mapping.project import project_gaussians
 
-BACKENDS = ("reference", "reference_autodiff", "pallas")
+BACKENDS = ("reference", "reference_autodiff", "pallas", "auto")
 BLOCK = 8  # compositing block side (pixels); divides `tile`
 
 
@@ -98,7 +98,8 @@ def render(
         backend: "reference" (pure jnp, custom backward scan) or "reference_autodiff" (same
             forward, plain autodiff: forward-mode capable, slower reverse mode) or "pallas"
             (igslam_jax.kernels.rasterize: 16 x 16 tiles over every pair, no k_tile cut,
-            `overflow` = tiles that lost pairs to max_pairs; interpret mode on CPU); static.
+            `overflow` = tiles that lost pairs to max_pairs; interpret mode on CPU) or "auto"
+            ("pallas" on GPU, "reference" on CPU); static.
         means2d_offset: optional (G_MAX, 2) zeros to differentiate for dLoss/dmeans2d.
         max_pairs: static size of the tile-Gaussian pair buffer
             (default `binning.default_max_pairs`).
@@ -108,6 +109,8 @@ def render(
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown render backend {backend!r}; expected one of {BACKENDS}")
+    if backend == "auto":
+        backend = "reference" if pallas.default_interpret() else "pallas"
     if tile % BLOCK:
         raise ValueError(f"tile {tile} must be a multiple of the compositing block {BLOCK}")
     g = gaussians.capacity

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from igslam_jax.kernels.rasterize import default_interpret
 from pallas_scenes import INTR, G, H, W, buffer, oracle, render_one, scene
 
 from igslam_jax.config import load_config
@@ -71,3 +73,11 @@ def test_mapper_config_selects_pallas():
     buf = buffer(scene("random"))
     out = render(buf, jnp.eye(4), jnp.asarray(INTR, jnp.float32), **kw)
     np.testing.assert_allclose(out.colors, render_one(buf, "reference").colors, atol=1e-5)
+
+
+def test_auto_backend_is_reference_on_cpu():
+    assert default_interpret() == (jax.default_backend() == "cpu")
+    buf = buffer(scene("random"))
+    auto = render_one(buf, "auto")
+    expect = render_one(buf, "reference" if default_interpret() else "pallas")
+    np.testing.assert_array_equal(auto.colors, expect.colors)
