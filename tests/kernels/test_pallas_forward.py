@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from igslam_jax.kernels.rasterize import default_interpret
-from pallas_scenes import INTR, G, H, W, buffer, oracle, render_one, scene
+from pallas_scenes import INTR, RENDER_KW, G, H, W, buffer, oracle, render_one, scene
 
 from igslam_jax.config import load_config
 from igslam_jax.mapping.binning import sort_pairs
@@ -18,14 +18,21 @@ from igslam_jax.mapping.render import render
 CASES = ("random", "empty_tiles", "saturated_tile", "over_k", "invalid", "behind_near")
 
 
-def _tile_counts(buf):
+def _tile_counts(buf, max_pairs=None):
+    """(n_tiles,) covering counts, or the pairs kept per tile in a buffer of max_pairs."""
     proj = project_gaussians(
         buf, jnp.eye(4), jnp.asarray(INTR, jnp.float32), width=W, height=H, near=0.01
     )
     pairs = sort_pairs(
-        proj.means2d, proj.radii, proj.depths, width=W, height=H, tile=16, max_pairs=8 * G
+        proj.means2d,
+        proj.radii,
+        proj.depths,
+        width=W,
+        height=H,
+        tile=16,
+        max_pairs=max_pairs or 8 * G,
     )
-    return np.asarray(pairs.counts)
+    return np.asarray(pairs.counts if max_pairs is None else np.diff(pairs.start))
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -81,3 +88,24 @@ def test_auto_backend_is_reference_on_cpu():
     auto = render_one(buf, "auto")
     expect = render_one(buf, "reference" if default_interpret() else "pallas")
     np.testing.assert_array_equal(auto.colors, expect.colors)
+
+
+def test_pair_capacity_overflow_reported():
+    # E_CAP = 100 < the scene's pairs: the farthest pairs are dropped and the tiles that lost
+    # some are counted; every other tile renders exactly as with room for all pairs.
+    buf = buffer(scene("random"))
+    full = render_one(buf, "pallas")
+    small = render(
+        buf,
+        jnp.eye(4),
+        jnp.asarray(INTR, jnp.float32),
+        backend="pallas",
+        max_pairs=100,
+        **RENDER_KW,
+    )
+    lost = _tile_counts(buf, 100) < _tile_counts(buf)
+    assert 0 < int(small.overflow) == int(lost.sum()) and int(full.overflow) == 0
+    assert (~lost).any()
+    ok = np.repeat(np.repeat(~lost.reshape(2, 3), 16, 0), 16, 1)[:H, :W]
+    np.testing.assert_array_equal(np.asarray(small.colors)[ok], np.asarray(full.colors)[ok])
+    assert np.isfinite(np.asarray(small.colors)).all()
