@@ -7,7 +7,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from igslam_jax.kernels.rasterize import default_interpret
-from pallas_scenes import INTR, RENDER_KW, G, H, W, buffer, oracle, render_one, scene
+from pallas_scenes import (
+    INTR,
+    RENDER_KW,
+    G,
+    H,
+    W,
+    buffer,
+    concat,
+    gaussians,
+    oracle,
+    render_one,
+    scene,
+)
 
 from igslam_jax.config import load_config
 from igslam_jax.mapping.binning import sort_pairs
@@ -91,21 +103,25 @@ def test_auto_backend_is_reference_on_cpu():
 
 
 def test_pair_capacity_overflow_reported():
-    # E_CAP = 100 < the scene's pairs: the farthest pairs are dropped and the tiles that lost
-    # some are counted; every other tile renders exactly as with room for all pairs.
-    buf = buffer(scene("random"))
+    # E_CAP 20 below the scene's pairs: the 20 farthest pairs (all in tile column 0) are dropped
+    # and the tiles that lost some are counted; the other tiles render as with room for all.
+    rng = np.random.default_rng(5)
+    near = gaussians(100, rng, z=(1.5, 2.5))
+    far = gaussians(40, rng, u=(4, 12), z=(5.0, 6.0), sigma=(0.01, 0.02))
+    buf = buffer(concat(near, far))
+    e_cap = int(_tile_counts(buf).sum()) - 20
     full = render_one(buf, "pallas")
     small = render(
         buf,
         jnp.eye(4),
         jnp.asarray(INTR, jnp.float32),
         backend="pallas",
-        max_pairs=100,
+        max_pairs=e_cap,
         **RENDER_KW,
     )
-    lost = _tile_counts(buf, 100) < _tile_counts(buf)
+    lost = _tile_counts(buf, e_cap) < _tile_counts(buf)
     assert 0 < int(small.overflow) == int(lost.sum()) and int(full.overflow) == 0
-    assert (~lost).any()
+    assert (~lost).any() and (lost.reshape(2, 3)[:, 1:] == 0).all()
     ok = np.repeat(np.repeat(~lost.reshape(2, 3), 16, 0), 16, 1)[:H, :W]
     np.testing.assert_array_equal(np.asarray(small.colors)[ok], np.asarray(full.colors)[ok])
-    assert np.isfinite(np.asarray(small.colors)).all()
+    assert not np.array_equal(np.asarray(small.colors)[~ok], np.asarray(full.colors)[~ok])
