@@ -14,6 +14,18 @@ from igslam_jax.errors import UserError
 
 # sub-command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "run": (
+        "igslam_jax.commands.run",
+        "track and map a sequence end to end (IG-SLAM), evaluate, write a run directory",
+    ),
+    "map": (
+        "igslam_jax.commands.map",
+        "map only, from ground-truth poses and depth (optionally noisy), and evaluate",
+    ),
+    "eval": (
+        "igslam_jax.commands.eval",
+        "recompute the metrics of a finished run directory",
+    ),
     "synth": (
         "igslam_jax.commands.synth",
         "write the built-in synthetic scene in a dataset layout",

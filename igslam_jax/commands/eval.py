@@ -1,0 +1,103 @@
+"""`igslam eval RUN_DIR`: recompute the metrics of a finished `igslam run` / `igslam map`.
+
+Reads the run directory's `config.yaml`, `map.ply`, `trajectory.txt` (when present; otherwise
+the ground-truth poses, as `igslam map` uses) and `keyframes.txt`, reopens the dataset, renders
+the evaluation frames again and rewrites `metrics.json` (the metric keys are replaced, the rest
+of the old file is kept), `renders/` and the plots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import types
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as onp
+
+from igslam_jax.config import load_config
+from igslam_jax.data.registry import open_dataset
+from igslam_jax.errors import UserError
+from igslam_jax.evaluation import evaluation_frames, render_metrics, trajectory_metrics, write_plots
+from igslam_jax.io.ply import read_ply
+from igslam_jax.io.rundir import write_metrics
+from igslam_jax.io.trajectory import read_tum_trajectory
+from igslam_jax.mapping.gaussians import GaussianBuffer
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a finished run directory")
+
+
+def gaussians_from_ply(path: Path) -> GaussianBuffer:
+    """A full `GaussianBuffer` (capacity = number of Gaussians) from a 3DGS PLY."""
+    d = read_ply(path)
+    n = len(d["means"])
+    q = d["quats"] / onp.maximum(onp.linalg.norm(d["quats"], axis=1, keepdims=True), 1e-12)
+    return GaussianBuffer(
+        means=jnp.asarray(d["means"]),
+        log_scales=jnp.asarray(d["log_scales"]),
+        quats=jnp.asarray(q, jnp.float32),
+        logit_opacities=jnp.asarray(d["logit_opacities"]),
+        colors=jnp.asarray(d["colors"]),
+        valid=jnp.ones((n,), bool),
+        kf_id=jnp.zeros((n,), jnp.int32),
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    run = Path(args.run_dir)
+    for name in ("config.yaml", "map.ply"):
+        if not (run / name).is_file():
+            raise UserError(f"{run / name}: missing; is {run} a finished run directory?")
+    cfg = load_config(run / "config.yaml")
+    dataset = open_dataset(cfg)
+    n = len(dataset)
+    old = {}
+    if (run / "metrics.json").is_file():
+        try:
+            old = json.loads((run / "metrics.json").read_text())
+        except json.JSONDecodeError:
+            old = {}
+
+    traj = run / "trajectory.txt"
+    if traj.is_file():
+        _, c2w = read_tum_trajectory(traj)
+        if len(c2w) != n:
+            raise UserError(f"{traj}: {len(c2w)} poses for a dataset of {n} frames")
+    elif dataset.gt_poses is not None:
+        c2w = onp.asarray(dataset.gt_poses, onp.float64)
+    else:
+        raise UserError(f"{traj}: missing and the dataset has no ground-truth poses")
+    kf_frames: list[int] = []
+    if (run / "keyframes.txt").is_file():
+        t_kf, _ = read_tum_trajectory(run / "keyframes.txt")
+        stamps = onp.asarray(dataset.timestamps, onp.float64)
+        kf_frames = [int(onp.argmin(onp.abs(stamps - t))) for t in t_kf]
+    elif old.get("kf_every"):
+        kf_frames = list(range(0, n, int(old["kf_every"])))
+
+    state = types.SimpleNamespace(gaussians=gaussians_from_ply(run / "map.ply"))
+    ev = evaluation_frames(cfg, n, kf_frames)
+    w2c = onp.linalg.inv(c2w).astype(onp.float32)
+    summary, per_frame = render_metrics(state, dataset, ev, w2c, cfg, render_dir=run / "renders")
+    metrics = {k: v for k, v in old.items() if k not in ("peak_rss_mb",)}
+    metrics.update({k: summary[k] for k in ("psnr", "ssim", "lpips", "depth_l1_cm")})
+    metrics.update(num_eval_frames=summary["num_eval_frames"], per_frame=per_frame)
+    metrics["num_gaussians"] = int(state.gaussians.valid.shape[0])
+    est_xyz = None
+    if traj.is_file():
+        tm = trajectory_metrics(c2w, dataset.gt_poses, cfg.eval.align)
+        metrics.update(ate_rmse_m=tm["ate_rmse_m"], ate_scale=tm["ate_scale"])
+        est_xyz = tm["aligned_xyz"]
+    write_plots(run, per_frame, est_xyz=est_xyz, gt_c2w=dataset.gt_poses, keyframes=kf_frames)
+    full = write_metrics(run, metrics)
+    ate = full.get("ate_rmse_m")
+    print(
+        f"{summary['num_eval_frames']} frames: PSNR {full['psnr']:.2f} dB, SSIM "
+        f"{full['ssim']:.3f}, depth L1 "
+        f"{'n/a' if full['depth_l1_cm'] is None else format(full['depth_l1_cm'], '.3f')} cm"
+        f"{'' if ate is None else f', ATE {ate:.4f} m'} -> {run / 'metrics.json'}"
+    )
+    return 0

@@ -1,0 +1,292 @@
+"""IG-SLAM end to end: `init_state` -> `slam_step` per frame -> `finish` -> `evaluate`.
+
+`slam_step(state, frame)` is pure and jittable as a whole (`make_step` jits it with the state
+donated; it compiles once per run): it tracks the frame (`tracking.track.track_step`) and then,
+when a keyframe is ready, runs one mapping cycle (`mapping.mapper.map_keyframe`) under
+`lax.cond`. The keyframe handed to the mapper is the oldest unmapped one among slots
+0..count-2: the official code maps the second-newest keyframe, because the newest one can still
+be removed by the frontend's redundancy test (specs/mapping.md 12.4); keyframe slots below
+count - 2 never move. At most one cycle runs per frame, so the warmup keyframes (mapped together
+by the official bootstrap) are mapped one per frame right after initialisation, each with the
+normal schedule.
+
+The mapper reads its inputs from the tracking buffer at every cycle (`mapper_inputs`): images,
+depth 1 / upsampled disparity, the upsampled depth variance and the current (BA-refined) poses
+of every keyframe. (The official code refreshes depth and variance only for window keyframes;
+here every keyframe is refreshed, the simpler and fresher choice.) Gaussians are not moved when
+BA changes poses, as in the official code.
+
+`finish(state, dataset)` runs the final global BA, maps the keyframes still unmapped, fills the
+trajectory of the non-keyframes (it reads their images again from `dataset`) and post-processes
+the map on all keyframes. `evaluate(result, dataset)` scores it (ATE, PSNR/SSIM/LPIPS/depth L1 on
+every 5th non-keyframe frame).
+
+Gradients: every output of `slam_step` is a differentiable function of `state.hyper` and of the
+flow targets / weights inside the tracker; `experiments/grad_through_pipeline.py` shows both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as onp
+
+from igslam_jax.config import Hyper, SlamConfig
+from igslam_jax.errors import UserError
+from igslam_jax.geometry import lie
+from igslam_jax.mapping.mapper import KeyframeData, MapperState, init_mapper, map_keyframe
+from igslam_jax.mapping.mapper import metrics_of as mapper_metrics
+from igslam_jax.mapping.postprocess import postprocess
+from igslam_jax.tracking import filler
+from igslam_jax.tracking import track as tracking
+from igslam_jax.tracking.state import KeyframeBuffer, TrackerState
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class FrameInput:
+    """One input frame inside jit.
+
+    Shapes:
+        image: (H, W, 3) float32 RGB in [0, 1] at the working resolution.
+        tstamp: () float32 seconds since the first frame.
+    """
+
+    image: jax.Array
+    tstamp: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class SlamState:
+    """The whole system state (one pytree; `cfg` is static).
+
+    Fields:
+        tracker: `TrackerState` (keyframe buffer, edges, counters).
+        mapper: `MapperState` (Gaussians, Adam moments, window, PRNG key).
+        next_map: () int32 keyframe slot the mapper takes next (all slots below are mapped).
+        hyper: `Hyper` of () float32 knobs (traced; differentiable).
+        params: droid update-operator parameters (None for the matcher).
+        cfg: static `SlamConfig`.
+    """
+
+    tracker: TrackerState
+    mapper: MapperState
+    next_map: jax.Array
+    hyper: Hyper
+    params: Any
+    cfg: SlamConfig = dataclasses.field(metadata=dict(static=True))
+
+
+def frame_input(frame, t0: float = 0.0) -> FrameInput:
+    """A host `Frame` as a `FrameInput` (timestamp relative to `t0`)."""
+    return FrameInput(
+        image=jnp.asarray(onp.asarray(frame.image, onp.float32)),
+        tstamp=jnp.float32(frame.timestamp - t0),
+    )
+
+
+def init_state(
+    cfg: SlamConfig, hyper: Hyper, first_frame=None, *, params: Any = None, key=None
+) -> SlamState:
+    """An empty system for `cfg`.
+
+    Args:
+        cfg: static config (camera working size, capacities, mapping settings).
+        hyper: traced knobs (`cfg.hyper.to_hyper()`).
+        first_frame: optional host `Frame`; only its image size is checked against the config
+            (it is not tracked here: pass it to `slam_step` like every other frame).
+        params: droid parameters when `tracking.update_operator == "droid"`.
+        key: PRNG key of the mapper (default `PRNGKey(cfg.run.seed)`).
+    """
+    H, W = cfg.camera.H_out, cfg.camera.W_out
+    if first_frame is not None and onp.shape(first_frame.image) != (H, W, 3):
+        raise UserError(
+            f"{first_frame.name or 'first frame'}: image is {onp.shape(first_frame.image)}, "
+            f"expected ({H}, {W}, 3) (camera.H_out x camera.W_out)"
+        )
+    key = jax.random.PRNGKey(cfg.run.seed) if key is None else key
+    return SlamState(
+        tracker=tracking.init_state(cfg, params),
+        mapper=init_mapper(cfg.mapping, cfg.tracking.kf_max, key),
+        next_map=jnp.zeros((), jnp.int32),
+        hyper=hyper,
+        params=params,
+        cfg=cfg,
+    )
+
+
+def mapper_inputs(kf: KeyframeBuffer, upto: jax.Array) -> KeyframeData:
+    """The mapper's view of the keyframe buffer.
+
+    Args:
+        kf: tracking keyframe buffer (KF_MAX slots).
+        upto: () int32; slots < upto are valid for the mapper (random views, post-processing).
+
+    Returns:
+        `KeyframeData` with images (KF_MAX, H, W, 3) in [0, 1], depths 1 / (disps_up + 1e-7),
+        variances `depth_cov_up`, world->camera viewmats (KF_MAX, 4, 4) and full-resolution
+        intrinsics.
+    """
+    slots = jnp.arange(kf.valid.shape[0])
+    return KeyframeData(
+        images=kf.images.astype(jnp.float32) / 255.0,
+        depths=1.0 / (kf.disps_up + 1e-7),
+        variances=kf.depth_cov_up,
+        viewmats=lie.as_matrix(kf.poses),
+        intrinsics=kf.intrinsics * 8.0,
+        valid=kf.valid & (slots < upto),
+    )
+
+
+def _map_one(mapper: MapperState, kf: KeyframeBuffer, slot: jax.Array, hyper: Hyper, cfg):
+    new, _ = map_keyframe(mapper, mapper_inputs(kf, slot + 1), slot, hyper, cfg=cfg.mapping)
+    return new
+
+
+def slam_step(state: SlamState, frame: FrameInput) -> tuple[SlamState, dict[str, jax.Array]]:
+    """Track one frame, then map the next ready keyframe (at most one cycle per frame).
+
+    Returns:
+        new state and per-frame outputs: `pose` (7,) world->camera of the newest keyframe,
+        `is_keyframe`, `mapped` (a mapping cycle ran), `skipped`, `lost` (() bool),
+        `num_keyframes`, `num_gaussians` (() int32).
+    """
+    cfg = state.cfg
+    tracker, tout = tracking.track_step(
+        state.tracker, frame.image, frame.tstamp, state.params, state.hyper, cfg=cfg
+    )
+    ready = tracker.initialized & (state.next_map <= tracker.kf.count - 2)
+    mapper = jax.lax.cond(
+        ready,
+        lambda m: _map_one(m, tracker.kf, state.next_map, state.hyper, cfg),
+        lambda m: m,
+        state.mapper,
+    )
+    state = dataclasses.replace(
+        state,
+        tracker=tracker,
+        mapper=mapper,
+        next_map=state.next_map + ready.astype(jnp.int32),
+    )
+    out = dict(
+        pose=tout["pose"],
+        is_keyframe=tout["is_keyframe"],
+        mapped=ready,
+        skipped=tout["skipped"],
+        lost=tout["lost"],
+        num_keyframes=tout["num_keyframes"],
+        num_gaussians=jnp.sum(mapper.gaussians.valid.astype(jnp.int32)),
+    )
+    return state, out
+
+
+def make_step():
+    """`jax.jit(slam_step)` with the state donated (one compilation per config)."""
+    return jax.jit(slam_step, donate_argnums=0)
+
+
+@functools.lru_cache(maxsize=4)
+def _finish_programs(cfg: SlamConfig):
+    ba = jax.jit(lambda t, p, h: tracking.finish(t, p, h, cfg=cfg))
+    cycle = jax.jit(lambda m, kf, s, h: _map_one(m, kf, s, h, cfg), donate_argnums=0)
+    post = jax.jit(
+        lambda m, kf, h: postprocess(
+            m, mapper_inputs(kf, kf.count), h, cfg=cfg.mapping, iters=cfg.mapping.post_process_iters
+        ),
+        donate_argnums=0,
+    )
+    return ba, cycle, post
+
+
+@dataclasses.dataclass
+class SlamResult:
+    """Outcome of `finish` (host side).
+
+    Shapes (N frames, K keyframes):
+        timestamps: (N,) float64 seconds; c2w: (N, 4, 4) float64 camera->world of every frame.
+        kf_frames: (K,) int frame index of each keyframe.
+        mapper: final `MapperState` (after post-processing when it is on).
+        mapper_no_post: the map before post-processing (None when post-processing is off).
+        state: final `SlamState` (tracker after the final global BA).
+        metrics: counters (tracking, mapping overflow) as Python numbers.
+    """
+
+    timestamps: onp.ndarray
+    c2w: onp.ndarray
+    kf_frames: onp.ndarray
+    mapper: MapperState
+    mapper_no_post: MapperState | None
+    state: SlamState
+    metrics: dict[str, Any]
+
+
+def finish(state: SlamState, dataset, *, post_processing: bool | None = None) -> SlamResult:
+    """Final global BA -> map the remaining keyframes -> trajectory filler -> post-processing.
+
+    Args:
+        state: the state after the last `slam_step`.
+        dataset: the same frames (random access; the filler re-reads non-keyframe images).
+        post_processing: override `cfg.mapping.post_processing`.
+    """
+    cfg = state.cfg
+    ba, cycle, post = _finish_programs(cfg)
+    tracker = ba(state.tracker, state.params, state.hyper)
+    mapper, next_map = state.mapper, int(state.next_map)
+    count = int(tracker.kf.count)
+    if bool(tracker.initialized):
+        for slot in range(next_map, count):
+            mapper = cycle(mapper, tracker.kf, jnp.int32(slot), state.hyper)
+        next_map = max(next_map, count)
+    poses = filler.fill_trajectory(tracker, dataset, state.params, state.hyper, cfg=cfg)
+    do_post = cfg.mapping.post_processing if post_processing is None else post_processing
+    no_post = None
+    if do_post and count > 0:
+        no_post = jax.tree_util.tree_map(jnp.copy, mapper)
+        mapper = post(mapper, tracker.kf, state.hyper)
+    state = dataclasses.replace(state, tracker=tracker, mapper=mapper, next_map=jnp.int32(next_map))
+    kf_frames = onp.asarray(jax.device_get(tracker.kf.frame[:count]))
+    c2w = onp.asarray(lie.c2w_matrix_from_pose(jnp.asarray(poses)), onp.float64)
+    metrics = {k: v.item() for k, v in jax.device_get(tracker.metrics).items()}
+    metrics.update({k: int(v) for k, v in jax.device_get(mapper_metrics(mapper)).items()})
+    return SlamResult(
+        timestamps=onp.asarray(dataset.timestamps, onp.float64),
+        c2w=c2w,
+        kf_frames=kf_frames,
+        mapper=mapper,
+        mapper_no_post=no_post,
+        state=state,
+        metrics=metrics,
+    )
+
+
+def evaluate(result: SlamResult, dataset, *, render_dir=None, skip=()) -> dict[str, Any]:
+    """ATE and image/depth metrics of a finished run (specs/mapping.md 12.12).
+
+    Args:
+        result: from `finish`.
+        dataset: the frames (ground-truth images, depths, poses).
+        render_dir: folder for render | GT PNGs of the evaluation frames (None = none).
+        skip: frame indices to leave out (e.g. unreadable frames).
+
+    Returns:
+        {ate_rmse_m, ate_scale, psnr, ssim, lpips, depth_l1_cm, num_eval_frames, no_post,
+        per_frame, aligned_xyz, eval_frames}.
+    """
+    from igslam_jax.evaluation import evaluation_frames, render_metrics, trajectory_metrics
+
+    cfg = result.state.cfg
+    ev = [i for i in evaluation_frames(cfg, len(dataset), result.kf_frames) if i not in set(skip)]
+    w2c = onp.linalg.inv(result.c2w).astype(onp.float32)
+    summary, per_frame = render_metrics(result.mapper, dataset, ev, w2c, cfg, render_dir=render_dir)
+    no_post = None
+    if result.mapper_no_post is not None:
+        no_post, _ = render_metrics(result.mapper_no_post, dataset, ev, w2c, cfg)
+    out = trajectory_metrics(result.c2w, dataset.gt_poses, cfg.eval.align)
+    out.update(summary)
+    out.update(no_post=no_post, per_frame=per_frame, eval_frames=ev)
+    return out
