@@ -318,15 +318,21 @@ def update(
     feats = jax.tree_util.tree_map(lambda x: _slice(x, s0, nw), kf.features)
     poses, disps = _slice(kf.poses, s0, nw), _slice(kf.disps, s0, nw)
 
-    coords1 = projective.reproject(poses, disps, kf.intrinsics, li, lj).coords
+    # the operator runs on the active edges only, gathered into max_factors slots
+    n_act = tc.max_factors
+    sel = jnp.nonzero(act, size=n_act, fill_value=0)[0]
+    sel_ok = jnp.arange(n_act) < jnp.sum(act)
+    put = jnp.where(sel_ok, sel, e.ii.shape[0])  # scatter index; out of range = dropped
+    coords1 = projective.reproject(poses, disps, kf.intrinsics, li[sel], lj[sel]).coords
     out = operator.update(
-        tc.update_operator, params, feats, state.net, li, lj, coords1, e.target, act
-    )
+        tc.update_operator, params, feats, state.net[sel], li[sel], lj[sel], coords1,
+        e.target[sel], sel_ok,
+    )  # fmt: skip
+    target = e.target.at[put].set(coords1 + out.delta, mode="drop")
+    weight = e.weight.at[put].set(out.weight, mode="drop")
+    net = state.net.at[put].set(out.net, mode="drop")
     a4 = act[:, None, None, None]
-    target = jnp.where(a4, coords1 + out.delta, e.target)
-    weight = jnp.where(a4, out.weight, e.weight)
-    net = jnp.where(a4, out.net, state.net)
-    is_src = jnp.zeros((nw,), bool).at[li].max(act)
+    is_src = jnp.zeros((nw,), bool).at[li[sel]].max(sel_ok)
     damping = jnp.where(is_src[:, None, None], out.eta, _slice(kf.damping, s0, nw))
     poses, disps, m = ba.ba(
         poses, disps, kf.intrinsics, li, lj, target, weight, ETA_SCALE * damping + ETA_EPS, use,
@@ -497,18 +503,22 @@ def _init_edges(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:
     a, b = jnp.meshgrid(jnp.arange(n), jnp.arange(n), indexing="ij")
     a, b = a.reshape(-1), b.reshape(-1)
     near = (jnp.abs(a - b) <= 3) & (a != b)
-    return _add(state, a, b, near, edge_capacity(cfg))
+    return _add(state, a, b, near, cfg.tracking.max_factors)
 
 
 def _init_proximity(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:
-    """Proximity edges over the warmup keyframes (§6.7 step 3: rad 2, nms 2, β 0.25, no retiring)."""
+    """Proximity edges over the warmup keyframes (§6.7 step 3: rad 2, nms 2, β 0.25).
+
+    DROID adds them without retiring; here the active budget `max_factors` holds (the oldest
+    neighbourhood edges retire to inactive), since the operator revises at most that many edges.
+    """
     tc = cfg.tracking
     zero = jnp.zeros((), jnp.int32)
     ii, jj, valid = proximity_edges(
         state.kf, state.edges, zero, zero, jnp.asarray(tc.max_factors),
         n_src=tc.warmup, n_tgt=tc.warmup, rad=2, nms=2, thresh=tc.frontend_thresh, beta=0.25,
     )  # fmt: skip
-    return _add(state, ii, jj, valid, edge_capacity(cfg))
+    return _add(state, ii, jj, valid, tc.max_factors)
 
 
 def _keyframe_edges(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:

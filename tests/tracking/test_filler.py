@@ -1,0 +1,71 @@
+"""Trajectory filler: keyframe bracketing against numpy `searchsorted`, and the pose of a
+non-keyframe refined from two ground-truth keyframes of the synthetic scene."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as onp
+import pytest
+
+from igslam_jax.config import load_config
+from igslam_jax.data.synthetic import SyntheticDataset
+from igslam_jax.geometry import lie
+from igslam_jax.tracking import filler, frontend, operator
+from igslam_jax.tracking.state import init_keyframes
+
+
+def _kf_with_frames(frames, kf_max=8):
+    feats = operator.FrameFeatures(
+        fmap=jnp.zeros((2, 2, 1)), net=jnp.zeros((2, 2, 0)), inp=jnp.zeros((2, 2, 0))
+    )
+    kf = init_keyframes(kf_max, 16, 16, feats, onp.array([16.0, 16.0, 8.0, 8.0]))
+    n = len(frames)
+    fr = onp.full(kf_max, -1)
+    fr[:n] = frames
+    return frontend._replace(
+        kf, frame=jnp.asarray(fr), valid=jnp.arange(kf_max) < n, count=jnp.asarray(n)
+    )
+
+
+@pytest.mark.parametrize("frames", [[0, 3, 7, 12], [0], [0, 1, 2, 9, 20, 21]])
+def test_bracket_matches_searchsorted(frames):
+    kf = _kf_with_frames(frames)
+    fr = onp.asarray(frames)
+    for t in range(0, fr[-1] + 4):
+        k0 = onp.searchsorted(fr, t, side="right") - 1
+        k1 = min(k0 + 1, len(fr) - 1)
+        s = 0.0 if k1 == k0 else (t - fr[k0]) / (fr[k1] - fr[k0] + 1e-3)
+        g0, g1, gs = filler.bracket(kf, jnp.asarray(t))
+        assert (int(g0), int(g1)) == (k0, k1)
+        assert float(gs) == pytest.approx(s, abs=1e-6)
+
+
+def test_fill_frame_refines_interpolated_pose():
+    cfg = load_config(None, ["data.synthetic.num_frames=40", "data.synthetic.fps=10"])
+    ds = SyntheticDataset(cfg)
+    a, b, t = 0, 12, 4
+    gt = lie.pose_from_c2w_matrix(jnp.asarray(ds.gt_poses, jnp.float32))
+    H, W = cfg.camera.H_out, cfg.camera.W_out
+    kind = cfg.tracking.update_operator
+    feats = [operator.encode(kind, None, jnp.asarray(ds[i].image)) for i in (a, b, t)]
+    kf = init_keyframes(4, H, W, feats[0], ds[0].intrinsics)
+    depth = [jnp.asarray(ds[i].gt_depth[::8, ::8]) for i in (a, b)]
+    kf = frontend.insert_keyframe(kf, feats[0], jnp.zeros((H, W, 3), jnp.uint8), 0.0, a)
+    kf = frontend.insert_keyframe(kf, feats[1], jnp.zeros((H, W, 3), jnp.uint8), 0.0, b)
+    kf = frontend._replace(
+        kf,
+        poses=kf.poses.at[0].set(gt[a]).at[1].set(gt[b]),
+        disps=kf.disps.at[0].set(1.0 / depth[0]).at[1].set(1.0 / depth[1]),
+    )
+    hyper = cfg.hyper.to_hyper()
+    pose = filler.fill_frame(kf, feats[2], jnp.asarray(t), None, hyper, cfg=cfg)
+    init = lie.interpolate(gt[a], gt[b], (t - a) / (b - a + 1e-3))
+
+    def centre_error(p):
+        return float(jnp.linalg.norm(lie.inverse(p)[4:] - lie.inverse(gt[t])[4:]))
+
+    err, err0 = centre_error(pose), centre_error(init)
+    assert err < 0.5 * err0 and err < 5e-3, (err, err0)
+    # a keyframe's own frame returns its buffer pose exactly
+    same = filler.fill_frame(kf, feats[1], jnp.asarray(b), None, hyper, cfg=cfg)
+    onp.testing.assert_array_equal(same, kf.poses[1])

@@ -1,0 +1,82 @@
+"""The jitted tracking step over a short synthetic run: one compilation while keyframes are
+added and removed, finite state, bad input (blank, duplicate, shuffled frames) counted and
+survived. Tiny images (64 × 48, grid 8 × 6) and short iteration budgets keep it fast."""
+
+from __future__ import annotations
+
+import chex
+import jax
+import numpy as onp
+import pytest
+
+from igslam_jax.config import load_config
+from igslam_jax.data.synthetic import SyntheticDataset
+from igslam_jax.tracking import track
+
+OVERRIDES = [
+    "camera.H=48", "camera.W=64", "camera.fx=48", "camera.fy=48", "camera.cx=31.5",
+    "camera.cy=23.5", "camera.H_out=48", "camera.W_out=64",
+    "data.synthetic.num_frames=28", "data.synthetic.fps=6",
+    "tracking.kf_max=12", "tracking.frontend_window=8", "tracking.warmup=4",
+    "tracking.max_factors=24", "tracking.init_iters=2", "tracking.iters1=2", "tracking.iters2=1",
+    "tracking.global_every=3", "tracking.global_iters=1", "tracking.global_e_max=48",
+    "hyper.motion_thresh=0.05", "hyper.keyframe_thresh=0.12",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def run():
+    cfg = load_config(None, OVERRIDES)
+    ds = SyntheticDataset(cfg, cache_dir=None)
+    images = [ds[i].image for i in range(len(ds))]
+    blank = onp.zeros_like(images[0])
+    # normal frames, then a duplicate, a blank frame, a sudden jump back and forth, normal again
+    seq = images[:18] + [images[17], blank, images[2], images[25], images[18]] + images[19:]
+    state = track.init_state(cfg)
+    hyper = cfg.hyper.to_hyper()
+    step = track.make_step(cfg)
+    outs = []
+    for t, img in enumerate(seq):
+        state, out = step(state, img, onp.float32(t / 6.0), None, hyper)
+        outs.append(jax.device_get(out))
+        chex.assert_tree_all_finite(state.kf.poses)
+    return step, state, outs
+
+
+def test_compiles_once_with_keyframes_added_and_removed(run):
+    step, state, outs = run
+    m = jax.device_get(state.metrics)
+    assert step._cache_size() == 1
+    assert int(m["keyframes_added"]) >= 8
+    assert int(m["removed"]) >= 1  # a keyframe removal happened inside the compiled step
+    assert int(m["global_ba_runs"]) >= 1
+    assert bool(state.initialized)
+    counts = [int(o["num_keyframes"]) for o in outs]
+    assert any(b < a for a, b in zip(counts, counts[1:], strict=False)) or int(m["removed"]) > 0
+
+
+def test_state_finite_and_consistent(run):
+    _, state, _ = run
+    kf = jax.device_get(state.kf)
+    n = int(kf.count)
+    chex.assert_tree_all_finite((kf.poses, kf.disps, kf.disps_up, kf.depth_cov, kf.depth_cov_up))
+    onp.testing.assert_array_equal(kf.valid, onp.arange(len(kf.valid)) < n)
+    frames = kf.frame[:n]
+    assert onp.all(onp.diff(frames) > 0)  # temporal order in slots 0..count-1
+    assert onp.all(kf.frame[n:] == -1)
+    e = jax.device_get(state.edges)
+    assert onp.all(e.ii[e.valid] < n) and onp.all(e.jj[e.valid] < n)
+    assert onp.all(e.ii[e.valid] != e.jj[e.valid])
+    assert onp.all(kf.depth_cov[:n] > 0)
+
+
+def test_bad_input_is_reported_and_tracking_continues(run):
+    _, state, outs = run
+    m = jax.device_get(state.metrics)
+    assert not bool(outs[18]["is_keyframe"])  # duplicate of frame 17: no motion
+    assert int(m["duplicate"]) == 1
+    assert bool(outs[19]["skipped"]) and not bool(outs[19]["is_keyframe"])  # blank frame
+    assert int(m["skipped"]) + int(m["tracking_lost"]) >= 2  # blank + at least one jump
+    assert any(bool(o["is_keyframe"]) for o in outs[23:])  # keyframes after the bad frames
+    for o in outs:
+        assert onp.all(onp.isfinite(o["pose"]))
