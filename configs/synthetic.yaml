@@ -20,3 +20,13 @@ mapping:
   g_max: 60000
   window_size: 5
   iters_per_level: 8
+tracking:
+  # ~25-30 keyframes for 100 frames; global BA over 48 slots ((radius + 2)·2·48 edges) is cheap
+  kf_max: 48
+  global_e_max: 288
+hyper:
+  # The whole 100-frame path moves the 20x15 BA grid by only ~4 grid px in total (0.02-0.08 px
+  # per frame at 160x120, fx/8 = 15): the 4.0 px default would keep the first frame only. 0.1 px
+  # inserts a keyframe every 2-4 frames; the redundancy test (0.15) removes the closest ones.
+  motion_thresh: 0.1
+  keyframe_thresh: 0.15
