@@ -193,7 +193,7 @@ def main() -> None:
     print(f"jax {jax.__version__} {jax.devices()[0].platform}, float32, {H}x{W} depth per keyframe")
     print(
         "| N | E | JAX Schur ms/iter | compile s | cost start -> end | scipy trf/lsmr ms/iter"
-        " | scipy cost end | ratio | peak RSS MB |"
+        " | scipy cost end | ratio | peak RSS MB | edge overflow |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for s in a.sizes.split(","):
