@@ -30,6 +30,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "igslam_jax.commands.synth",
         "write the built-in synthetic scene in a dataset layout",
     ),
+    "inspect": (
+        "igslam_jax.commands.inspect",
+        "read every frame of a dataset and print a summary (catches bad input early)",
+    ),
     "convert-weights": (
         "igslam_jax.commands.convert_weights",
         "convert DROID droid.pth weights to an orbax flax checkpoint",

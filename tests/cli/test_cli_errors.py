@@ -55,3 +55,63 @@ def test_malformed_trajectory_line_names_file_and_line(tmp_path):
 def test_help_works(argv):
     proc = igslam(*argv)
     assert proc.returncode == 0 and "usage" in proc.stdout
+
+
+@pytest.fixture(scope="module")
+def tum_dir(tmp_path_factory):
+    """A 4-frame TUM-layout sequence written by `igslam synth` (with its read-back config)."""
+    out = tmp_path_factory.mktemp("synth") / "tum"
+    proc = igslam("synth", str(out), "--format", "tum", "--frames", "4")
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def _copy(src, dst):
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def inspect(root):
+    return igslam(
+        "inspect", "--data", str(root), "--config", str(root / "igslam.yaml"), "--no-progress"
+    )
+
+
+def test_dataset_reads_cleanly(tum_dir):
+    proc = inspect(tum_dir)
+    assert proc.returncode == 0, proc.stderr
+    assert "frames        4" in proc.stdout and "poses 4/4, depth 4/4" in proc.stdout
+
+
+def test_missing_dataset_folder(tum_dir, tmp_path):
+    proc = igslam(
+        "inspect", "--data", str(tmp_path / "gone"), "--config", str(tum_dir / "igslam.yaml")
+    )
+    assert_user_error(proc, "gone")
+
+
+def test_malformed_groundtruth_line(tum_dir, tmp_path):
+    root = _copy(tum_dir, tmp_path / "seq")
+    lines = (root / "groundtruth.txt").read_text().splitlines(keepends=True)
+    lines[4] = lines[4].replace(" ", " x", 1)  # second data line (file line 5)
+    (root / "groundtruth.txt").write_text("".join(lines))
+    assert_user_error(inspect(root), "groundtruth.txt:5")
+
+
+def test_unreadable_image(tum_dir, tmp_path):
+    root = _copy(tum_dir, tmp_path / "seq")
+    bad = sorted((root / "rgb").iterdir())[2]
+    bad.write_bytes(b"not an image")
+    assert_user_error(inspect(root), bad.name)
+
+
+def test_image_of_another_size(tum_dir, tmp_path):
+    import cv2
+    import numpy as onp
+
+    root = _copy(tum_dir, tmp_path / "seq")
+    bad = sorted((root / "rgb").iterdir())[1]
+    cv2.imwrite(str(bad), onp.zeros((60, 80, 3), onp.uint8))
+    assert_user_error(inspect(root), bad.name)
