@@ -6,9 +6,10 @@ A cycle for keyframe slot `kf` (compiled once, reused for every keyframe):
 2. For each pyramid scale, coarse to fine (0.64 -> 0.8 -> 1.0):
    a. insert Gaussians from `kf` at that level (covariance mask, theta_L, 3-NN scale), reset the
       optimiser moments of the written slots and the densification statistics (MonoGS postfix);
-   b. `iters_per_level` iterations on the global counter: render every valid window keyframe at
-      the level's resolution and up to `random_views` random mapped keyframes outside the window
-      at full resolution, sum their losses, backpropagate; accumulate the densification
+   b. `iters_per_level` iterations on the global counter: render every valid window keyframe and
+      up to `random_views` random mapped keyframes outside the window, all at the level's
+      resolution in ONE vmapped render (one compiled render per level), sum their losses,
+      backpropagate; accumulate the densification
       statistic (per view, |dL/dmeans2d| in NDC units where visible); when counter mod
       densify_every == densify_offset densify (clone/split) + prune (opacity, world size) and
       skip the Adam step (the official code's rebuilt tensors have no gradients), otherwise one
@@ -22,7 +23,8 @@ Keyframes live in a fixed-capacity `KeyframeData` (KF_MAX slots with a valid mas
 filled in time order (kf_id comparisons use slot order). The first cycles run with a window that
 is not yet full (its invalid entries are skipped); there is no separate bootstrap cycle.
 Departures from the official code (documented choices): per-slot Adam step counts
-(optimizer.py); the occlusion pass does not leak gradients into the next iteration.
+(optimizer.py); the occlusion pass does not leak gradients into the next iteration; the random
+views are rendered at the level's resolution, not at full resolution (one render shape per level).
 """
 
 from __future__ import annotations
@@ -157,7 +159,7 @@ def views_loss(
     height: int,
     width: int,
 ):
-    """Summed mapping loss of V views; invalid views are skipped (lax.cond).
+    """Summed mapping loss of V views rendered in ONE vmapped render; invalid views count 0.
 
     Args:
       params: trainable fields (see optimizer.params_of).
@@ -167,37 +169,31 @@ def views_loss(
       intrinsics: (4,) at (height, width).
 
     Returns:
-      (loss (), (radii (V, G_MAX) int32, overflow () int32 max over views)).
+      (loss (), (radii (V, G_MAX) int32, 0 for invalid views; overflow () int32 max over
+      valid views)).
     """
     gg = with_params(g, params)
     kw = _render_kw(cfg, height, width)
-    n = g.capacity
+    vms, imgs, deps, vars_, ok = views
 
-    def one(total, x):
-        vm, img, dep, var, ok, off = x
+    def one(vm, img, dep, var, off):
+        out = render(gg, vm, intrinsics, means2d_offset=off, **kw)
+        loss = mapping_loss(
+            out.colors,
+            out.depths,
+            img,
+            dep,
+            var,
+            hyper.alpha,
+            depth_weight=cfg.depth_weight,
+            rgb_threshold=cfg.rgb_boundary_threshold,
+        )
+        return loss, out.radii, out.overflow
 
-        def draw(_):
-            out = render(gg, vm, intrinsics, means2d_offset=off, **kw)
-            loss = mapping_loss(
-                out.colors,
-                out.depths,
-                img,
-                dep,
-                var,
-                hyper.alpha,
-                depth_weight=cfg.depth_weight,
-                rgb_threshold=cfg.rgb_boundary_threshold,
-            )
-            return loss, out.radii, out.overflow
-
-        def skip(_):
-            return jnp.zeros((), jnp.float32), jnp.zeros((n,), jnp.int32), jnp.zeros((), jnp.int32)
-
-        loss, radii, ov = lax.cond(ok, draw, skip, None)
-        return total + loss, (radii, ov)
-
-    total, (radii, ov) = lax.scan(one, jnp.zeros((), jnp.float32), (*views, offsets))
-    return total, (radii, jnp.max(ov))
+    loss, radii, ov = jax.vmap(one)(vms, imgs, deps, vars_, offsets)
+    total = jnp.sum(jnp.where(ok, loss, 0.0))
+    radii = jnp.where(ok[:, None], radii, 0)
+    return total, (radii, jnp.max(jnp.where(ok, ov, 0)))
 
 
 def _densify_and_prune(state: MapperState, cfg: MappingConfig, key: jax.Array) -> MapperState:
@@ -224,63 +220,46 @@ def _densify_and_prune(state: MapperState, cfg: MappingConfig, key: jax.Array) -
 def _iteration(
     state: MapperState,
     kfs: KeyframeData,
-    win_views: tuple,
     hyper: Hyper,
     cfg: MappingConfig,
     height: int,
     width: int,
 ) -> MapperState:
-    """One mapping iteration at the level of `win_views` (window views at (height, width))."""
+    """One mapping iteration at level size (height, width): window + random views, one render."""
     step = state.step + 1
     key, k_rand, k_split = jax.random.split(state.key, 3)
     g = state.gaussians
-    full_h, full_w = kfs.shape
-    scale = width / full_w
-    n_win = state.window.shape[0]
+    scale = width / kfs.shape[1]
 
-    # random views: up to R distinct mapped keyframes outside the window, full resolution
+    # random views: up to R distinct mapped keyframes outside the window
     in_win = jnp.zeros_like(state.mapped).at[state.window].max(state.window_valid)
     pool = state.mapped & ~in_win & kfs.valid
     r = cfg.random_views
     score = jnp.where(pool, jax.random.uniform(k_rand, pool.shape), -1.0)
     ridx = lax.top_k(score, r)[1] if r > 0 else jnp.zeros((0,), jnp.int32)
-    rok = pool[ridx]
-    rimg, rdep, rvar = views_at(kfs, ridx, full_h, full_w)
-    rviews = (kfs.viewmats[ridx], rimg, rdep, rvar, rok)
-
-    def total_loss(params, off_w, off_r):
-        lw, (radii_w, ov_w) = views_loss(
-            params, off_w, g, win_views, kfs.intrinsics * scale, hyper, cfg, height, width
-        )
-        if r == 0:
-            return lw, (radii_w, jnp.zeros((0, g.capacity), jnp.int32), ov_w)
-        lr_, (radii_r, ov_r) = views_loss(
-            params, off_r, g, rviews, kfs.intrinsics, hyper, cfg, full_h, full_w
-        )
-        return lw + lr_, (radii_w, radii_r, jnp.maximum(ov_w, ov_r))
+    idx = jnp.concatenate([state.window, ridx.astype(jnp.int32)])
+    ok = jnp.concatenate([state.window_valid, pool[ridx]])
+    img, dep, var = views_at(kfs, idx, height, width)
+    views = (kfs.viewmats[idx], img, dep, var, ok)
 
     params = params_of(g)
-    off_w = jnp.zeros((n_win, g.capacity, 2), jnp.float32)
-    off_r = jnp.zeros((r, g.capacity, 2), jnp.float32)
-    (_, (radii_w, radii_r, ov)), (gp, gw, gr) = jax.value_and_grad(
-        total_loss, argnums=(0, 1, 2), has_aux=True
-    )(params, off_w, off_r)
+    off = jnp.zeros((idx.shape[0], g.capacity, 2), jnp.float32)
+    (_, (radii, ov)), (gp, g2d) = jax.value_and_grad(views_loss, argnums=(0, 1), has_aux=True)(
+        params, off, g, views, kfs.intrinsics * scale, hyper, cfg, height, width
+    )
 
     # densification statistic: per-view norm of the NDC-scaled viewspace gradient
-    def stat(grad2d, radii, ok, h, w):
-        ndc = grad2d * jnp.array([w / 2.0, h / 2.0])
-        vis = (radii > 0) & ok[:, None]
-        return jnp.sum(jnp.where(vis, jnp.linalg.norm(ndc, axis=-1), 0.0), 0), jnp.sum(vis, 0)
-
-    aw, dw = stat(gw, radii_w, win_views[4], height, width)
-    ar, dr = stat(gr, radii_r, rok, full_h, full_w)
-    seen = jnp.any(radii_w > 0, 0) | jnp.any(radii_r > 0, 0)
+    ndc = g2d * jnp.array([width / 2.0, height / 2.0])
+    vis = radii > 0
+    aw = jnp.sum(jnp.where(vis, jnp.linalg.norm(ndc, axis=-1), 0.0), 0)
+    dw = jnp.sum(vis, 0)
+    seen = jnp.any(vis, 0)
     state = dataclasses.replace(
         state,
         step=step,
         key=key,
-        grad_accum=state.grad_accum + aw + ar,
-        denom=state.denom + dw + dr,
+        grad_accum=state.grad_accum + aw,
+        denom=state.denom + dw,
         overflow_tile=jnp.maximum(state.overflow_tile, ov),
     )
 
@@ -349,16 +328,10 @@ def occlusion_prune(state: MapperState, kfs: KeyframeData, cfg: MappingConfig) -
     kw = _render_kw(cfg, h, w)
     g = state.gaussians
 
-    def touched(x):
-        vm, ok = x
-        return lax.cond(
-            ok,
-            lambda _: render(g, vm, kfs.intrinsics, **kw).touched > 0,
-            lambda _: jnp.zeros((g.capacity,), bool),
-            None,
-        )
+    def touched(vm):
+        return render(g, vm, kfs.intrinsics, **kw).touched > 0
 
-    seen = lax.map(touched, (kfs.viewmats[state.window], state.window_valid))
+    seen = jax.vmap(touched)(kfs.viewmats[state.window]) & state.window_valid[:, None]
     n_obs = jnp.sum(seen, 0)
     full = jnp.all(state.window_valid)
     remove = full & g.valid & (g.kf_id >= state.window[0]) & (n_obs == 0)
@@ -385,12 +358,10 @@ def map_keyframe(
     for scale in cfg.pyramid_scales:
         h, w = level_size(*kfs.shape, scale)
         state = _insert_level(state, kfs, kf, scale, cfg)
-        img, dep, var = views_at(kfs, state.window, h, w)
-        win_views = (kfs.viewmats[state.window], img, dep, var, state.window_valid)
         state = lax.fori_loop(
             0,
             cfg.iters_per_level,
-            lambda _, s, wv=win_views, h=h, w=w: _iteration(s, kfs, wv, hyper, cfg, h, w),
+            lambda _, s, h=h, w=w: _iteration(s, kfs, hyper, cfg, h, w),
             state,
         )
     state = occlusion_prune(state, kfs, cfg)
