@@ -5,15 +5,18 @@ window of NW = `frontend_window + WINDOW_MARGIN` consecutive slots ending at the
 (gathered with `dynamic_slice`, solved, scattered back), so one compiled program serves the
 whole run:
 
-* `update`: one operator application on the active edges of the window (targets, weights,
-  damping), then `ba_iters` Gauss-Newton iterations of dense BA over the window's active and
-  inactive edges. Poses older than `count - frontend_window` (and the first `fix_gauge` slots)
-  are held fixed; older slots reached by inactive edges keep the gauge, as DROID's window.
-* `initialize`: at `count == warmup`: neighbourhood edges, `init_iters` updates, proximity
-  edges (rad 2, nms 2, β 0.25), `init_iters` updates, retire edges with ii < warmup - 4.
-* `keyframe_step`: for each later keyframe: retire old edges, proximity edges from the 5 newest
-  keyframes into the window, `iters1` updates, redundancy test of the second-newest keyframe
-  (removed, or `iters2` more updates), then depth covariance and upsampling of the window.
+* `update`: one operator application on the active edges of the window (gathered into
+  `max_factors` slots: targets, weights, damping), then `ba_iters` Gauss-Newton iterations of
+  dense BA over the window's active and inactive edges. Poses older than
+  `count - frontend_window` (and the first `fix_gauge` slots) are held fixed; older slots
+  reached by inactive edges keep the gauge, as DROID's window.
+* `frontend_phase`: the warmup initialisation at `count == warmup` (neighbourhood edges,
+  `init_iters` updates, proximity edges with rad 2, nms 2, β 0.25, `init_iters` updates, retire
+  edges with ii < warmup - 4) or, for each later keyframe, the per-keyframe step (retire old
+  edges, proximity edges from the 5 newest keyframes into the window, `iters1` updates,
+  redundancy test of the second-newest keyframe: removed, or `iters2` more updates); both end
+  with the depth covariance and upsampling of the window. One loop, one `update` call site.
+* `global_ba`: BA over every keyframe on the flow-distance graph (`global_graph`).
 
 Edge-list building (§6.5) replaces variable-length lists by a fixed candidate table with masks
 and a greedy `fori_loop`; the edge buffer holds active and inactive edges with flags (§6.1).
@@ -435,7 +438,7 @@ def _set_slot(kf: KeyframeBuffer, slot: jax.Array, values: dict[str, Any]) -> di
     fields = _per_slot(kf)
     return {
         k: jax.tree_util.tree_map(
-            lambda x, v: x.at[slot].set(v.astype(x.dtype)), fields[k], values[k]
+            lambda x, v: x.at[slot].set(jnp.asarray(v, x.dtype)), fields[k], values[k]
         )
         for k in _SLOT_FIELDS
     }

@@ -98,18 +98,16 @@ class TrackerState:
         edges: `EdgeBuffer` of the local (frontend) graph, capacity E_MAX.
         net: (E_MAX, h, w, C_NET) update-operator hidden state per edge (C_NET = 0 for the
             matcher).
-        last_features: `FrameFeatures` of the previous input frame (no leading axis).
         last_image: (H, W, 3) float32 previous input frame (identical-frame detection).
         initialized: () bool, the warmup initialisation has run.
         frames: () int32 frames seen.
         last_global: () int32 keyframe count at the last global BA.
-        metrics: dict of () counters and diagnostics (see `track.METRICS`).
+        metrics: dict of () counters and diagnostics (`track.COUNTERS`, `track.DIAGNOSTICS`).
     """
 
     kf: KeyframeBuffer
     edges: EdgeBuffer
     net: jax.Array
-    last_features: Any
     last_image: jax.Array
     initialized: jax.Array
     frames: jax.Array

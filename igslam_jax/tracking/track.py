@@ -79,7 +79,6 @@ def init_state(cfg: SlamConfig, params: Any = None) -> TrackerState:
         kf=init_keyframes(tc.kf_max, H, W, feats, cam.intrinsics_out()),
         edges=init_edges(e_max, h, w),
         net=jnp.zeros((e_max, h, w, operator.hidden_channels(tc.update_operator)), jnp.float32),
-        last_features=feats,
         last_image=blank,
         initialized=jnp.zeros((), bool),
         frames=jnp.zeros((), jnp.int32),
@@ -196,9 +195,7 @@ def track_step(
     )
     metrics["flow"] = dec.flow
     metrics["confidence"] = dec.confidence
-    state = dataclasses.replace(
-        state, metrics=metrics, frames=state.frames + 1, last_features=feats, last_image=image
-    )
+    state = dataclasses.replace(state, metrics=metrics, frames=state.frames + 1, last_image=image)
     out = dict(
         pose=state.kf.poses[jnp.maximum(state.kf.count - 1, 0)],
         is_keyframe=insert & ~lost,

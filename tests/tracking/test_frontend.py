@@ -168,7 +168,9 @@ def test_add_edges_dedup_retire_and_overflow():
     edges, net, dropped = frontend.add_edges(
         edges, net, ii, jj, jnp.ones(5, bool), kf, max_active=10
     )
-    pairs = {(int(a), int(b)) for a, b, v in zip(edges.ii, edges.jj, edges.valid, strict=False) if v}
+    pairs = {
+        (int(a), int(b)) for a, b, v in zip(edges.ii, edges.jj, edges.valid, strict=False) if v
+    }
     assert pairs == {(1, 0), (2, 1), (4, 2)} and int(dropped) == 0
     # hidden state starts at the source keyframe's `net`; target at the reprojection
     slot = int(onp.flatnonzero(onp.asarray(edges.valid & (edges.ii == 4)))[0])
@@ -202,7 +204,6 @@ def test_remove_keyframe_moves_newest_and_remaps_edges():
         kf=kf,
         edges=init_edges(8, h, w),
         net=jnp.zeros((8, h, w, 2)),
-        last_features=jax.tree_util.tree_map(lambda x: x[0], kf.features),
         last_image=jnp.zeros((H, W, 3)),
         initialized=jnp.ones((), bool),
         frames=jnp.asarray(18),
@@ -228,7 +229,9 @@ def test_remove_keyframe_moves_newest_and_remaps_edges():
     onp.testing.assert_array_equal(k.poses[5], lie.identity_poses(1)[0])
     onp.testing.assert_array_equal(k.disps[5], 1.0)
     got = sorted(
-        (int(a), int(b)) for a, b, v in zip(out.edges.ii, out.edges.jj, out.edges.valid, strict=False) if v
+        (int(a), int(b))
+        for a, b, v in zip(out.edges.ii, out.edges.jj, out.edges.valid, strict=False)
+        if v
     )
     assert got == [(3, 2), (4, 3)]  # (5, 3) -> (4, 3); edges touching 4 gone
 
