@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 
 from igslam_jax.geometry import lie, projective
+from igslam_jax.geometry.camera import pixel_grid, unproject
 
 MIN_DEPTH = 0.25  # CUDA BA validity (tracking.md §4); the GRU-side reprojection uses 0.2
 WEIGHT_SCALE = 1e-3  # W_e(p) = 0.001 · diag(w)
@@ -121,40 +122,37 @@ def linearize(
     ii_c = jnp.clip(ii, 0, n - 1)
     jj_c = jnp.clip(jj, 0, n - 1)
 
-    coords, vpix, Ji, Jj, Jz = projective.reproject(
-        poses, disps, intrinsics, ii_c, jj_c, jacobians=True, min_depth=MIN_DEPTH
-    )
-    keep = (valid[:, None, None] & (vpix > 0))[..., None]  # (E, h, w, 1)
-    r = jnp.where(keep, target - coords, 0.0).reshape(e, p, 2)
-    W = jnp.where(keep, WEIGHT_SCALE * weight, 0.0).reshape(e, p, 2)
-    keep6 = keep[..., None]
-    Jc = jnp.concatenate([jnp.where(keep6, Ji, 0.0), jnp.where(keep6, Jj, 0.0)], axis=-1)
-    Jc = Jc.reshape(e, p, 2, 12)
-    Jz = jnp.where(keep, Jz, 0.0).reshape(e, p, 2)
+    # pixel-level work only for the target-pose Jacobian, planar (E, ., P) layout
+    rel = projective.relative_pose(poses, ii_c, jj_c)
+    Jj, Jz, coords, keep = _planar_jacobians(rel, disps, intrinsics, ii_c)
+    keep = valid[:, None] & keep  # (E, P)
+    r = jnp.where(keep[:, None], target.reshape(e, p, 2).transpose(0, 2, 1) - coords, 0.0)
+    W = jnp.where(keep[:, None], WEIGHT_SCALE * weight.reshape(e, p, 2).transpose(0, 2, 1), 0.0)
+    Jj = jnp.where(keep[:, None, None], Jj, 0.0)  # (E, 6, 2, P)
+    Jz = jnp.where(keep[:, None], Jz, 0.0)  # (E, 2, P)
+    WJ = W[:, None] * Jj  # (E, 6, 2, P)
+    M = jnp.concatenate([Jj, r[:, None]], axis=1).reshape(e, 7, 2 * p)
+    Hg = jnp.einsum("ekq,elq->ekl", WJ.reshape(e, 6, 2 * p), M)  # (E, 6, 7)
+    Hjj, gj = Hg[..., :6], Hg[..., 6]
+    Ezj = WJ[:, :, 0] * Jz[:, None, 0] + WJ[:, :, 1] * Jz[:, None, 1]  # (E, 6, P)
+    Cz = W[:, 0] * Jz[:, 0] ** 2 + W[:, 1] * Jz[:, 1] ** 2  # (E, P)
+    wz = W[:, 0] * Jz[:, 0] * r[:, 0] + W[:, 1] * Jz[:, 1] * r[:, 1]  # (E, P)
 
-    # explicit matmuls / two-term sums: XLA:CPU runs these far faster than the einsums
-    WJ = W[..., None] * Jc  # (E, P, 2, 12)
-    WJt = WJ.reshape(e, p * 2, 12).transpose(0, 2, 1)  # (E, 12, 2P)
-    H = jnp.matmul(WJt, Jc.reshape(e, p * 2, 12))  # (E, 12, 12)
-    g = jnp.matmul(WJt, r.reshape(e, p * 2, 1))[..., 0]  # (E, 12)
-    Ez = (WJ[:, :, 0] * Jz[..., 0, None] + WJ[:, :, 1] * Jz[..., 1, None]).transpose(0, 2, 1)
-    Cz = W[..., 0] * Jz[..., 0] ** 2 + W[..., 1] * Jz[..., 1] ** 2  # (E, P)
-    wz = W[..., 0] * Jz[..., 0] * r[..., 0] + W[..., 1] * Jz[..., 1] * r[..., 1]  # (E, P)
+    # source-pose terms from Ji = -Jj·Ad(G_ij) (exact, tracking.md §5.3)
+    Ad = lie.adjoint(rel)  # (E, 6, 6)
+    AdT = Ad.transpose(0, 2, 1)
+    HjjAd = jnp.matmul(Hjj, Ad)
+    Hii = jnp.matmul(AdT, HjjAd)
+    gi = -jnp.matmul(AdT, gj[..., None])[..., 0]
 
     src = jnp.where(valid, ii_c, n)  # out-of-range: dropped by every scatter below
     dst = jnp.where(valid, jj_c, n)
     A = jnp.zeros((n, n, 6, 6), dtype)
-    A = A.at[src, src].add(H[:, :6, :6], mode="drop")
-    A = A.at[src, dst].add(H[:, :6, 6:], mode="drop")
-    A = A.at[dst, src].add(H[:, 6:, :6], mode="drop")
-    A = A.at[dst, dst].add(H[:, 6:, 6:], mode="drop")
-    v = (
-        jnp.zeros((n, 6), dtype)
-        .at[src]
-        .add(g[:, :6], mode="drop")
-        .at[dst]
-        .add(g[:, 6:], mode="drop")
-    )
+    A = A.at[src, src].add(Hii, mode="drop")
+    A = A.at[src, dst].add(-HjjAd.transpose(0, 2, 1), mode="drop")
+    A = A.at[dst, src].add(-HjjAd, mode="drop")
+    A = A.at[dst, dst].add(Hjj, mode="drop")
+    v = jnp.zeros((n, 6), dtype).at[src].add(gi, mode="drop").at[dst].add(gj, mode="drop")
     # per-pixel sums by source frame as gathers over the (N, D) edge table (row copies; XLA:CPU
     # scatters of (E, 6, P) rows are slow); empty slots gather zeros
     edge_of = (
@@ -168,8 +166,10 @@ def linearize(
 
     C = jnp.sum(gather(Cz), axis=1) + eta.reshape(n, p)
     wd = jnp.sum(gather(wz), axis=1)
-    Ei = jnp.sum(gather(Ez[:, :6]), axis=1)  # (N, 6, P)
-    B = jnp.concatenate([Ei[:, None], gather(Ez[:, 6:])], axis=1)  # (N, D+1, 6, P)
+    Eij = gather(Ezj)  # (N, D, 6, P)
+    AdTk = gather(AdT).transpose(0, 2, 1, 3).reshape(n, 6, max_degree * 6)
+    Ei = -jnp.matmul(AdTk, Eij.reshape(n, max_degree * 6, p))  # (N, 6, P)
+    B = jnp.concatenate([Ei[:, None], Eij], axis=1)  # (N, D+1, 6, P)
     pid = jnp.concatenate(
         [jnp.arange(n, dtype=jnp.int32)[:, None], gather(jj_c.astype(jnp.int32))], 1
     )
@@ -185,6 +185,43 @@ def linearize(
         depth_info=jnp.max(C - eta.reshape(n, p)),
         edge_overflow=edge_overflow,
     )
+
+
+def _planar_jacobians(
+    rel: jax.Array, disps: jax.Array, intrinsics: jax.Array, ii: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """`projective.reproject` with Jj and Jz only, in a pixel-last layout (same formulas).
+
+    Args:
+        rel: (E, 7) relative poses G_ij.
+        disps: (N, h, w) inverse depths.
+        intrinsics: (4,) fx, fy, cx, cy.
+        ii: (E,) in-range source slots.
+
+    Returns:
+        Jj (E, 6, 2, P) d coords / d ξ_j, Jz (E, 2, P), coords (E, 2, P), valid (E, P) bool.
+    """
+    n, h, w_ = disps.shape
+    fx, fy = intrinsics[0], intrinsics[1]
+    X0 = unproject(pixel_grid(h, w_, disps.dtype), jnp.zeros((h, w_), disps.dtype), intrinsics)
+    xb, yb, zb = (X0[..., k].reshape(1, h * w_) for k in range(3))  # (1, P)
+    d = disps.reshape(n, h * w_)[ii]  # (E, P)
+    M = lie.as_matrix(rel)  # (E, 4, 4)
+    R, t = M[:, :3, :3, None], M[:, :3, 3, None]  # (E, 3, 3, 1), (E, 3, 1)
+    X, Y, Z = (R[:, k, 0] * xb + R[:, k, 1] * yb + R[:, k, 2] * zb + d * t[:, k] for k in range(3))
+    clamped = Z < projective._Z_CLAMP
+    inv_z = 1.0 / jnp.where(clamped, 1.0, Z)
+    coords = jnp.stack([fx * X * inv_z + intrinsics[2], fy * Y * inv_z + intrinsics[3]], 1)
+    valid = (zb > MIN_DEPTH) & (Z > MIN_DEPTH)
+    a = fx * inv_z
+    c = fy * inv_z
+    b = jnp.where(clamped, 0.0, -a * X * inv_z)
+    e = jnp.where(clamped, 0.0, -c * Y * inv_z)
+    zero = jnp.zeros_like(a)
+    Ju = jnp.stack([a * d, zero, b * d, b * Y, a * Z - b * X, -a * Y], 1)
+    Jv = jnp.stack([zero, c * d, e * d, e * Y - c * Z, -e * X, c * X], 1)
+    Jz = jnp.stack([a * t[:, 0] + b * t[:, 2], c * t[:, 1] + e * t[:, 2]], 1)
+    return jnp.stack([Ju, Jv], 2), Jz, coords, valid
 
 
 def _safe_inverse(C: jax.Array) -> jax.Array:
