@@ -65,9 +65,9 @@ def decay_problem(dtype=jnp.float32):
     with jax.enable_x64(False):  # the mapper cycle itself runs in float32
         hyper = cfg.hyper.to_hyper()
         state = init_mapper(cfg.mapping, 3, jax.random.PRNGKey(0))
-        cycle = jax.jit(lambda s, k: map_keyframe(s, kfs, k, hyper, cfg=cfg.mapping)[0])
+        cycle = jax.jit(lambda s, d, k, h: map_keyframe(s, d, k, h, cfg=cfg.mapping)[0])
         for k in range(3):
-            state = cycle(state, jnp.int32(k))
+            state = cycle(state, kfs, jnp.int32(k), hyper)
     views = (kfs.viewmats, kfs.images, kfs.depths)
     return cfg, _f(dtype, state.gaussians), _f(dtype, views), _f(dtype, kfs.intrinsics), hyper
 
@@ -192,26 +192,35 @@ def check_decay(dtype, iters: int, rel_step: float):
     cfg, g0, views, intr, hyper = decay_problem(dtype)
     # tau small enough that the schedule moves inside the unrolled window
     x0 = jnp.asarray([9.6e-4, 9.6e-6, 3.0 * iters], dtype)
-    f = jax.jit(lambda x: decay_loss(x, g0, views, intr, hyper, cfg, iters))
-    grad = jax.jit(jax.grad(lambda x: decay_loss(x, g0, views, intr, hyper, cfg, iters)))(x0)
+
+    # the data go in as arguments: closed-over constants would be constant-folded by XLA
+    def loss(x, g0, views, intr, hyper):
+        return decay_loss(x, g0, views, intr, hyper, cfg, iters)
+
+    f = jax.jit(loss)
+    grad = jax.jit(jax.grad(loss))(x0, g0, views, intr, hyper)
     fd = []
     for k in range(3):
         e = jnp.zeros(3, dtype).at[k].set(rel_step * x0[k])
-        fd.append((f(x0 + e) - f(x0 - e)) / (2 * e[k]))
+        fd.append(
+            (f(x0 + e, g0, views, intr, hyper) - f(x0 - e, g0, views, intr, hyper)) / (2 * e[k])
+        )
     return onp.asarray(grad), onp.asarray(fd)
 
 
 def check_ba(dtype, rel_step: float, directions: int = 3):
     """(autodiff directional derivatives, finite differences) along random target directions."""
     prob, target, gauss, rintr, ref = ba_problem(dtype)
-    f = jax.jit(lambda t: ba_loss(t, prob, gauss, rintr, ref))
-    grad = jax.jit(jax.grad(lambda t: ba_loss(t, prob, gauss, rintr, ref)))(target)
+    data = (prob, gauss, rintr, ref)
+    f = jax.jit(ba_loss)
+    grad = jax.jit(jax.grad(ba_loss))(target, *data)
     rng = onp.random.default_rng(1)
     ad, fd = [], []
     for _ in range(directions):
         d = jnp.asarray(rng.standard_normal(target.shape), dtype)
         ad.append(float(jnp.sum(grad * d)))
-        fd.append(float((f(target + rel_step * d) - f(target - rel_step * d)) / (2 * rel_step)))
+        fp, fm = f(target + rel_step * d, *data), f(target - rel_step * d, *data)
+        fd.append(float((fp - fm) / (2 * rel_step)))
     return onp.asarray(ad), onp.asarray(fd), float(jnp.linalg.norm(grad))
 
 

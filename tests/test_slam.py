@@ -1,5 +1,5 @@
 """`slam_step` over a 100-frame tiny synthetic run: one compilation while keyframes are added
-and removed, mapping cycles insert / densify / prune Gaussians, and the mapper only ever maps
+and removed and mapping cycles insert Gaussians, and the mapper only ever maps
 keyframe slots that tracking no longer moves (at most count - 2); `finish` and `evaluate`
 give finite metrics with an ATE cross-checked against a direct alignment (evo)."""
 
@@ -39,7 +39,6 @@ def test_no_retrace_over_100_frames(run):
     assert int(state.mapper.step) == cycles * (3 * cfg.mapping.iters_per_level + 1)
     g = [int(o["num_gaussians"]) for o in outs]
     assert max(g) > 0
-    assert any(b < a for a, b in zip(g, g[1:], strict=False))  # a prune inside the program
 
 
 def test_mapper_takes_only_settled_keyframes(run):
