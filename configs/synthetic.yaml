@@ -17,9 +17,14 @@ camera:
   W_out: 160
   png_depth_scale: 5000.0
 mapping:
-  g_max: 60000
+  # Sized for 160x120 on a 2-core CPU (measured: `igslam map` maps 25 keyframes in 578 s incl.
+  # compile, load ~14): the 25-keyframe map holds ~17.5k Gaussians; k_tile 128 renders ~1.7x
+  # faster than 256; beta 300 instead of 2000. Quality is far from the issue-3 target.
+  g_max: 32768
+  k_tile: 128
   window_size: 5
-  iters_per_level: 8
+  iters_per_level: 4
+  post_process_iters: 300
 tracking:
   # ~25-30 keyframes for 100 frames; global BA over 48 slots ((radius + 2)·2·48 edges) is cheap
   kf_max: 48
