@@ -98,7 +98,8 @@ def add_edges(
     Pairs already present (active or inactive) or repeated in the list are dropped. When more
     than `max_active` edges would be active, the oldest active edges are retired to inactive.
     Targets start at the current reprojection, weights at 0, the hidden state at `net[ii]` of
-    the source keyframe's features. Edges that find no free slot are dropped and counted.
+    the source keyframe's features. When free slots run out, inactive edges of the oldest
+    keyframes are evicted; edges that still find no slot are dropped and counted.
 
     Args:
         edges: current buffer (E_MAX). net: (E_MAX, h, w, C_NET) hidden states.
@@ -135,6 +136,14 @@ def add_edges(
     rank = jnp.argsort(jnp.argsort(-age_key, stable=True), stable=True)  # 0 = oldest active
     retire = edges.active & (rank < excess)
     edges = _replace(edges, active=edges.active & ~retire)
+
+    # Not enough free slots: evict inactive edges, oldest keyframes first.
+    n_free0 = jnp.sum(~edges.valid, dtype=jnp.int32)
+    need = jnp.maximum(n_new - n_free0, 0)
+    inactive = edges.valid & ~edges.active
+    old_key = jnp.where(inactive, jnp.minimum(edges.ii, edges.jj), jnp.iinfo(jnp.int32).max)
+    old_rank = jnp.argsort(jnp.argsort(old_key, stable=True), stable=True)
+    edges = clear_edges(edges, inactive & (old_rank < need))
 
     # k-th kept new edge -> k-th free slot.
     free = ~edges.valid

@@ -189,9 +189,15 @@ def test_add_edges_dedup_retire_and_overflow():
     act = {(int(a), int(b)) for a, b, v in zip(edges.ii, edges.jj, edges.active, strict=False) if v}
     assert act == {(1, 0), (4, 2), (5, 4), (5, 3)}
     assert bool(jnp.any(edges.valid & ~edges.active & (edges.ii == 2)))  # retired, kept
-    # full buffer: 6 slots hold 5 edges, 2 new ones -> 1 dropped and counted
+    # full buffer: 6 slots hold 5 edges, 2 new ones -> the inactive (2, 1) is evicted
     edges, net, dropped = frontend.add_edges(
         edges, net, jnp.asarray([0, 0]), jnp.asarray([4, 5]), jnp.ones(2, bool), kf, max_active=10
+    )
+    assert int(dropped) == 0 and int(jnp.sum(edges.valid)) == 6
+    assert not bool(jnp.any(edges.valid & (edges.ii == 2) & (edges.jj == 1)))
+    # no inactive edge left to evict: one more edge is dropped and counted
+    edges, net, dropped = frontend.add_edges(
+        edges, net, jnp.asarray([3]), jnp.asarray([1]), jnp.ones(1, bool), kf, max_active=10
     )
     assert int(dropped) == 1 and int(jnp.sum(edges.valid)) == 6
 
