@@ -112,4 +112,6 @@ def test_unreadable_frame_is_skipped_with_a_warning(capsys):
     assert frames.bad.keys() == {2}
     onp.testing.assert_array_equal(onp.asarray(inputs[2].image), 0.0)  # blank: tracker skips it
     onp.testing.assert_allclose(onp.asarray(inputs[3].image), 0.4)
-    onp.testing.assert_allclose(frames[2].image, 0.2)  # the filler sees the last good image
+    again = run_cmd.SafeFrames(_Flaky(), (6, 8))
+    images = [again[i].image for i in range(4)]  # in order, as the trajectory filler reads
+    onp.testing.assert_allclose(images[2], 0.2)  # the previous readable image stands in
