@@ -110,6 +110,8 @@ def init_state(
             f"expected ({H}, {W}, 3) (camera.H_out x camera.W_out)"
         )
     key = jax.random.PRNGKey(cfg.run.seed) if key is None else key
+    # private copies: `slam_step` donates the state, the caller keeps its hyper / params / key
+    hyper, params, key = jax.tree_util.tree_map(jnp.array, (hyper, params, key))
     return SlamState(
         tracker=tracking.init_state(cfg, params),
         mapper=init_mapper(cfg.mapping, cfg.tracking.kf_max, key),
