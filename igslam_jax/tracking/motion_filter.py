@@ -17,7 +17,7 @@ import jax.numpy as jnp
 
 from igslam_jax.tracking import operator
 
-MIN_CONFIDENCE = 0.05  # mean confidence below which the flow is not trusted (frame skipped)
+MIN_CONFIDENCE = 0.25  # mean confidence below which the flow is not trusted (synthetic: ~0.55)
 
 
 @jax.tree_util.register_dataclass

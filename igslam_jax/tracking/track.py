@@ -39,7 +39,7 @@ from igslam_jax.tracking.state import TrackerState, init_edges, init_keyframes, 
 
 BLANK_STD = 1e-3  # image standard deviation below which a frame is blank
 DUPLICATE_TOL = 1e-6  # max |Δ| to the previous frame below which it is a duplicate
-LOST_CONFIDENCE = 0.02  # mean weight on the new keyframe's edges below which tracking is lost
+LOST_CONFIDENCE = 0.15  # mean weight on the new keyframe's edges below which tracking is lost
 
 COUNTERS = (
     "frames", "keyframes_added", "removed", "skipped", "duplicate", "tracking_lost",
