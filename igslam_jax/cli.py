@@ -18,6 +18,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "igslam_jax.commands.run",
         "track and map a sequence end to end (IG-SLAM), evaluate, write a run directory",
     ),
+    "track": (
+        "igslam_jax.commands.track",
+        "track a sequence only: trajectory, keyframes, plot, ATE",
+    ),
     "map": (
         "igslam_jax.commands.map",
         "map only, from ground-truth poses and depth (optionally noisy), and evaluate",
