@@ -25,7 +25,7 @@ import jax
 import numpy as onp
 from tqdm import tqdm
 
-from igslam_jax.config import load_config
+from igslam_jax.commands.common import add_input_arguments, config_from_args
 from igslam_jax.data.registry import open_dataset
 from igslam_jax.errors import UserError
 from igslam_jax.evaluation import evaluation_frames, render_metrics, write_plots
@@ -36,18 +36,7 @@ from igslam_jax.mapping.sequence import keyframe_data, map_sequence
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", default=None, metavar="PATH", help="dataset root (data.path)")
-    parser.add_argument(
-        "--config", default=None, help="YAML config (default: configs/synthetic.yaml)"
-    )
-    parser.add_argument("--out", default="runs/map", metavar="DIR", help="run directory")
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config key, e.g. --set mapping.iters_per_level=4 (repeatable)",
-    )
+    add_input_arguments(parser, default_out="runs/map")
     parser.add_argument("--kf-every", type=int, default=4, help="keyframe every N frames")
     parser.add_argument(
         "--depth-noise",
@@ -78,10 +67,7 @@ def main(args: argparse.Namespace) -> int:
         raise UserError(f"--kf-every: must be >= 1, got {args.kf_every}")
     if not args.depth_noise >= 0:
         raise UserError(f"--depth-noise: must be >= 0, got {args.depth_noise}")
-    overrides = list(args.set)
-    if args.data is not None:
-        overrides.append(f"data.path={args.data}")
-    cfg = load_config(args.config, overrides)
+    cfg = config_from_args(args)
     dataset = open_dataset(cfg)
     n = len(dataset)
     if n == 0:

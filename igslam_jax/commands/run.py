@@ -27,6 +27,7 @@ import numpy as onp
 from tqdm import tqdm
 
 from igslam_jax import slam
+from igslam_jax.commands.common import add_input_arguments, overrides_from_args
 from igslam_jax.config import config_to_dict, load_config
 from igslam_jax.data.registry import open_dataset
 from igslam_jax.errors import UserError
@@ -44,20 +45,9 @@ OVERFLOW_KEYS = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", default=None, metavar="PATH", help="dataset root (data.path)")
-    parser.add_argument(
-        "--config", default=None, help="YAML config (default: configs/synthetic.yaml)"
-    )
-    parser.add_argument("--out", default="runs/run", metavar="DIR", help="run directory")
+    add_input_arguments(parser, default_out="runs/run")
     parser.add_argument(
         "--resume", action="store_true", help="continue the run in --out from its checkpoint"
-    )
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config key, e.g. --set camera.fx=517.3 (repeatable)",
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -133,9 +123,7 @@ def _load_params(cfg):
 
 
 def _resolve_config(args):
-    overrides = list(args.set)
-    if args.data is not None:
-        overrides.append(f"data.path={args.data}")
+    overrides = overrides_from_args(args)
     out = Path(args.out)
     if args.resume and (out / "config.yaml").is_file():
         resolved = load_config(out / "config.yaml")

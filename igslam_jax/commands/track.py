@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as onp
 
-from igslam_jax.config import load_config
+from igslam_jax.commands.common import add_input_arguments, config_from_args
 from igslam_jax.data.registry import open_dataset
 from igslam_jax.errors import UserError
 from igslam_jax.eval.ate import ate_rmse
@@ -37,18 +37,7 @@ OVERFLOW_KEYS = ("kf_overflow", "edge_overflow", "global_edge_overflow")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", default=None, metavar="PATH", help="dataset root (data.path)")
-    parser.add_argument(
-        "--config", default=None, help="YAML config (default: configs/synthetic.yaml)"
-    )
-    parser.add_argument("--out", default="runs/track", metavar="DIR", help="run directory")
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config key, e.g. --set hyper.motion_thresh=2.4 (repeatable)",
-    )
+    add_input_arguments(parser, default_out="runs/track")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -80,10 +69,7 @@ def depth_metrics(result: TrackResult, dataset, scale: float) -> dict[str, float
 
 
 def main(args: argparse.Namespace) -> int:
-    overrides = list(args.set)
-    if args.data is not None:
-        overrides.append(f"data.path={args.data}")
-    cfg = load_config(args.config, overrides)
+    cfg = config_from_args(args)
     params = None
     if cfg.tracking.update_operator == "droid":
         if not cfg.tracking.weights:
