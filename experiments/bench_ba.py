@@ -188,7 +188,12 @@ def main() -> None:
     ap.add_argument("--iters", type=int, default=8)
     ap.add_argument("--peer-iters", type=int, default=3)
     ap.add_argument("--peer-max-n", type=int, default=16, help="skip scipy above this N")
-    ap.add_argument("--max-degree", type=int, default=8)
+    ap.add_argument(
+        "--max-degree",
+        type=int,
+        default=0,
+        help="edge blocks per source; 0: the graph's own maximum",
+    )
     a = ap.parse_args()
     print(f"jax {jax.__version__} {jax.devices()[0].platform}, float32, {H}x{W} depth per keyframe")
     print(
@@ -199,7 +204,8 @@ def main() -> None:
     for s in a.sizes.split(","):
         n, e = map(int, s.split("x"))
         prob = make_problem(n, e)
-        ms, comp, c0, c1, over = bench_jax(prob, a.iters, a.max_degree)
+        degree = a.max_degree or int(onp.bincount(onp.asarray(prob["ii"])).max())
+        ms, comp, c0, c1, over = bench_jax(prob, a.iters, degree)
         if n <= a.peer_max_n:
             pms, _, pc1 = bench_scipy(prob, a.peer_iters)
             peer = f"{pms:.0f} | {pc1:.4g} | {pms / ms:.1f}x"
