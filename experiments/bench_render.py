@@ -1,7 +1,9 @@
-"""Rasterizer benchmark: forward and forward+backward wall time against an arithmetic floor.
+"""Rasterizer benchmark: forward and backward wall time against arithmetic and memory floors.
 
     python experiments/bench_render.py [--backend reference] [--sizes 320x240x50000,640x320x200000]
-                                       [--k-tile 256] [--runs 5]
+                                       [--k-tile 256] [--runs 5] [--baseline reference]
+    python experiments/bench_render.py --backend pallas   # GPU: 640x320/200k, 1200x680/500k,
+                                                          # next to the reference backend
 
 Scene: a room seen from inside (back wall, floor, ceiling, two side walls, a sphere), Gaussians
 sampled at random pixels on the visible surface, thin along the view ray, screen sigma
@@ -9,7 +11,11 @@ lognormal around 1.5 px, opacity sigmoid(N(1, 1)), random colours. The floor is
     pairs x BLOCK² px x flops per (pixel, Gaussian) / matmul GFLOP/s measured in the same run,
 where pairs = sum over tiles of min(covering Gaussians, K) (the useful work), and the flop count
 is FWD_FLOPS forward and FWD_FLOPS + BWD_FLOPS forward+backward (exp counted as one flop).
-The table counts compositing blocks (BLOCK x BLOCK pixels, render.BLOCK), K_TILE per block.
+The memory floor is the bytes the compositing must move over the copy bandwidth measured in the
+same run: every pair reads its projected Gaussian record once (PAIR_BYTES) and every pixel writes
+its outputs (PIXEL_BYTES); the backward pass reads both again, reads the output gradients and
+writes one gradient record per pair. The table counts compositing blocks (BLOCK x BLOCK pixels,
+render.BLOCK), K_TILE per block. "bwd" is forward+backward minus forward.
 """
 
 from __future__ import annotations
@@ -34,6 +40,11 @@ FWD_FLOPS = 27
 # + five geometry partials 14 + their five pixel sums 10 + colour/depth sums 8 -> 87, minus the
 # recomputation counted in FWD_FLOPS once -> 60 more.
 BWD_FLOPS = 60
+# Projected record per pair: means2d 2, conic 3, opacity 1, colour 3, depth 1 (float32).
+PAIR_BYTES = 10 * 4
+# Per pixel: colour 3, depth 1, final transmittance 1, last contributor 1 (float32 / int32).
+PIXEL_BYTES = 6 * 4
+DEFAULT_SIZES = {"pallas": "640x320x200000,1200x680x500000"}
 
 
 def make_scene(n: int, width: int, height: int, seed: int = 0):
@@ -95,6 +106,27 @@ def matmul_gflops(runs: int) -> float:
     return 2 * 2048**3 / _median_time(lambda: mm(a), runs) / 1e9
 
 
+def copy_gbps(runs: int) -> float:
+    """Read+write bandwidth of a 256 MiB float32 elementwise pass, measured now."""
+    x = jnp.ones((64 << 20,), jnp.float32)
+    f = jax.jit(lambda x: x * 1.0001 + 1.0)
+    return 2 * x.nbytes / _median_time(lambda: f(x), runs) / 1e9
+
+
+def floors(r: dict, pixels: int, gflops: float, gbps: float) -> dict:
+    """Arithmetic and memory floors (s) of the forward and the forward+backward passes."""
+    flops_f = r["pairs"] * BLOCK**2 * FWD_FLOPS
+    flops_b = r["pairs"] * BLOCK**2 * (FWD_FLOPS + BWD_FLOPS)
+    bytes_f = r["pairs"] * PAIR_BYTES + pixels * PIXEL_BYTES
+    bytes_b = bytes_f + r["pairs"] * 2 * PAIR_BYTES + pixels * (PIXEL_BYTES + 5 * 4)
+    return dict(
+        arith_f=flops_f / (gflops * 1e9),
+        arith_b=flops_b / (gflops * 1e9),
+        mem_f=bytes_f / (gbps * 1e9),
+        mem_b=bytes_b / (gbps * 1e9),
+    )
+
+
 def bench(n, width, height, k_tile, backend, runs):
     buf, viewmat, intr = make_scene(n, width, height)
     kw = dict(width=width, height=height, k_tile=k_tile, backend=backend)
@@ -144,41 +176,53 @@ def bench(n, width, height, k_tile, backend, runs):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--backend", default="reference", choices=BACKENDS)
-    parser.add_argument("--sizes", default="320x240x50000,640x320x200000", help="WxHxN,...")
+    parser.add_argument("--sizes", default=None, help="WxHxN,... (default depends on --backend)")
     parser.add_argument("--k-tile", type=int, default=256)
     parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument(
+        "--baseline",
+        default=None,
+        choices=BACKENDS,
+        help="also time this backend on the same scenes (default: reference when --backend is not)",
+    )
     args = parser.parse_args()
+    sizes = args.sizes or DEFAULT_SIZES.get(args.backend, "320x240x50000,640x320x200000")
+    backends = [args.backend]
+    baseline = args.baseline or ("reference" if args.backend != "reference" else None)
+    if baseline and baseline != args.backend:
+        backends.append(baseline)
 
-    print(f"jax {jax.__version__} on {jax.devices()[0].platform}; backend={args.backend}")
-    rows = []
-    for size in args.sizes.split(","):
-        width, height, n = (int(s) for s in size.split("x"))
-        gf = matmul_gflops(args.runs)  # measured next to each size: the machine is shared
-        r = bench(n, width, height, args.k_tile, args.backend, args.runs)
-        floor_f = r["pairs"] * BLOCK**2 * FWD_FLOPS / (gf * 1e9)
-        floor_b = r["pairs"] * BLOCK**2 * (FWD_FLOPS + BWD_FLOPS) / (gf * 1e9)
-        rows.append((size, r, gf, floor_f, floor_b))
-
+    device = jax.devices()[0]
+    print(f"jax {jax.__version__} on {device.platform} ({device.device_kind})")
     print(
         f"K_TILE = {args.k_tile}; flops per (pixel, Gaussian): fwd {FWD_FLOPS}, "
-        f"fwd+bwd {FWD_FLOPS + BWD_FLOPS}"
+        f"fwd+bwd {FWD_FLOPS + BWD_FLOPS}; bytes per pair {PAIR_BYTES}, per pixel {PIXEL_BYTES}"
     )
     head = (
-        f"{'W x H x N':>18} {'visible':>8} {'blocks':>6} {'pairs<=K':>9} {'all pairs':>9} "
-        f"{'max/blk':>8} {'overflow':>8} {'GFLOP/s':>7} | {'fwd ms':>7} {'cpu ms':>7} "
-        f"{'floor':>6} {'ratio':>6} | {'f+b ms':>7} {'cpu ms':>7} {'floor':>6} {'ratio':>6}"
+        f"{'backend':>18} {'W x H x N':>18} {'visible':>8} {'pairs<=K':>9} {'all pairs':>9} "
+        f"{'overflow':>8} {'GFLOP/s':>7} {'GB/s':>6} | {'fwd ms':>7} {'arith':>6} {'mem':>6} | "
+        f"{'bwd ms':>7} {'f+b ms':>7} {'cpu ms':>7} {'arith':>6} {'mem':>6}"
     )
     print(head)
-    for size, r, gf, floor_f, floor_b in rows:
-        print(
-            f"{size:>18} {r['visible']:>8} {r['tiles']:>6} {r['pairs']:>9} {r['all_pairs']:>9} "
-            f"{r['max_count']:>8} {r['overflow']:>8} {gf:>7.0f} | {r['t_fwd'] * 1e3:>7.1f} "
-            f"{r['c_fwd'] * 1e3:>7.1f} {floor_f * 1e3:>6.1f} {r['t_fwd'] / floor_f:>6.1f} | "
-            f"{r['t_bwd'] * 1e3:>7.1f} {r['c_bwd'] * 1e3:>7.1f} {floor_b * 1e3:>6.1f} "
-            f"{r['t_bwd'] / floor_b:>6.1f}"
-        )
+    for size in sizes.split(","):
+        width, height, n = (int(s) for s in size.split("x"))
+        gf = matmul_gflops(args.runs)  # measured next to each size: the machine is shared
+        bw = copy_gbps(args.runs)
+        for backend in backends:
+            r = bench(n, width, height, args.k_tile, backend, args.runs)
+            fl = floors(r, width * height, gf, bw)
+            print(
+                f"{backend:>18} {size:>18} {r['visible']:>8} {r['pairs']:>9} {r['all_pairs']:>9} "
+                f"{r['overflow']:>8} {gf:>7.0f} {bw:>6.1f} | {r['t_fwd'] * 1e3:>7.1f} "
+                f"{r['t_fwd'] / fl['arith_f']:>6.1f} {r['t_fwd'] / fl['mem_f']:>6.1f} | "
+                f"{(r['t_bwd'] - r['t_fwd']) * 1e3:>7.1f} {r['t_bwd'] * 1e3:>7.1f} "
+                f"{r['c_bwd'] * 1e3:>7.1f} {r['t_bwd'] / fl['arith_b']:>6.1f} "
+                f"{r['t_bwd'] / fl['mem_b']:>6.1f}",
+                flush=True,
+            )
     print(
-        "ms = median wall clock; cpu ms = median process CPU time (all threads); ratio = wall/floor"
+        "ms = median wall clock; cpu ms = median process CPU time of fwd+bwd (all threads);"
+        " arith / mem = wall time over the arithmetic / memory-bandwidth floor"
     )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     print(f"peak resident memory of this process: {peak:.2f} GiB")
