@@ -24,6 +24,8 @@ tracking:
   backend_nms: 5
   global_every: 10
   global_iters: 6
+  matcher_fb: false            # matcher forward-backward weighting (2x LK; robust_k is better)
+  robust_k: 3.0                # matcher Cauchy reweighting, k x per-edge median revision
 mapping:
   backend: reference
   window_size: 5

@@ -126,6 +126,8 @@ class TrackingConfig:
     backsub_quirk: bool = False  # reproduce DROID's t0 back-substitution guard bug
     filler_iters: int = 6  # trajectory filler motion-only steps
     covariance: bool = True  # compute depth covariance after local BA
+    matcher_fb: bool = False  # matcher forward-backward consistency weighting (2x LK cost)
+    robust_k: float = 3.0  # matcher: Cauchy reweighting at k x per-edge median |revision| (0 off)
 
 
 @dataclasses.dataclass(frozen=True)

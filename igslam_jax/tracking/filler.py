@@ -83,8 +83,9 @@ def fill_frame(
         poses, net, target = carry
         coords1 = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
         out = operator.update(
-            tc.update_operator, params, three, net, ii, jj, coords1, target, valid
-        )
+            tc.update_operator, params, three, net, ii, jj, coords1, target, valid,
+            forward_backward=tc.matcher_fb, robust_k=tc.robust_k,
+        )  # fmt: skip
         target = coords1 + out.delta
         poses, _, _ = ba.ba(
             poses, disps, kf.intrinsics, ii, jj, target, out.weight, eta, valid, fixed,

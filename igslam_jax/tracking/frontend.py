@@ -338,7 +338,7 @@ def update(
     coords1 = projective.reproject(poses, disps, kf.intrinsics, li[sel], lj[sel]).coords
     out = operator.update(
         tc.update_operator, params, feats, state.net[sel], li[sel], lj[sel], coords1,
-        e.target[sel], sel_ok,
+        e.target[sel], sel_ok, forward_backward=tc.matcher_fb, robust_k=tc.robust_k,
     )  # fmt: skip
     target = e.target.at[put].set(coords1 + out.delta, mode="drop")
     weight = e.weight.at[put].set(out.weight, mode="drop")
@@ -694,7 +694,10 @@ def global_ba(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
     def body(carry, _):
         poses, disps, damping, target, weight, net = carry
         coords1 = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
-        out = operator.update(kind, params, kf.features, net, ii, jj, coords1, target, valid)
+        out = operator.update(
+            kind, params, kf.features, net, ii, jj, coords1, target, valid,
+            forward_backward=tc.matcher_fb, robust_k=tc.robust_k,
+        )  # fmt: skip
         v4 = valid[:, None, None, None]
         target = jnp.where(v4, coords1 + out.delta, target)
         weight = jnp.where(v4, out.weight, weight)

@@ -29,6 +29,7 @@ from igslam_jax.tracking import corr, matcher, network, upsample
 OPERATORS = ("matcher", "droid")
 DROID_NET = 128  # GRU hidden / context channels
 UPMASK = 576  # 9·8·8 convex-upsampling logits
+ROBUST_FLOOR = 0.01  # grid px: smallest median revision of the robust reweighting
 
 
 @jax.tree_util.register_dataclass
@@ -129,6 +130,9 @@ def update(
     coords1: jax.Array,
     target: jax.Array,
     valid: jax.Array,
+    *,
+    forward_backward: bool = False,
+    robust_k: float = 0.0,
 ) -> UpdateOutput:
     """One application of the update operator on a fixed-capacity edge list.
 
@@ -141,6 +145,9 @@ def update(
         coords1: (E, h, w, 2) current reprojection of the grid of ii into jj.
         target: (E, h, w, 2) previous BA target (droid motion input).
         valid: (E,) bool; invalid edges are inert.
+        forward_backward: static; matcher forward-backward consistency weighting.
+        robust_k: static; > 0 multiplies the matcher's weights by
+            `robust_weight(delta, weight, robust_k)` (the droid weights are left as learned).
 
     Returns:
         `UpdateOutput` (shapes in its docstring).
@@ -159,12 +166,41 @@ def update(
             params, net, feats.inp[ii], cr, motion, ii, valid, n
         )
         return UpdateOutput(new_net, delta, weight, eta, upmask)
-    delta, weight = matcher.matcher_update(fi, fj, coords1, valid)
+    delta, weight = matcher.matcher_update(
+        fi, fj, coords1, valid, forward_backward=forward_backward
+    )
+    if robust_k > 0:
+        weight = weight * robust_weight(delta, weight, robust_k)
     mean_w = jnp.stack([_segment_mean(weight[..., c], ii, valid, n) for c in range(2)], -1)
     eta = matcher.matcher_damping(mean_w)
     h, w = coords1.shape[1:3]
     upmask = jnp.zeros((n, h, w, 0), coords1.dtype)
     return UpdateOutput(net, delta, weight, eta, upmask)
+
+
+def robust_weight(delta: jax.Array, weight: jax.Array, k: float) -> jax.Array:
+    """Cauchy factor 1 / (1 + (‖Δ‖ / c)²) per pixel, c = k · the edge's median ‖Δ‖.
+
+    The median runs over the pixels with nonzero weight (floored at `ROBUST_FLOOR` grid px), so
+    the factor is invariant to the overall size of the revisions (large right after a keyframe
+    is added, small once BA has converged) and only singles out pixels far off the edge's
+    consensus: matcher outliers whose target BA cannot reach.
+
+    Args:
+        delta: (E, h, w, 2) flow revisions (grid px); weight: (E, h, w, 2) confidences.
+        k: static scale factor.
+
+    Returns:
+        (E, h, w, 1) factors in (0, 1], no gradient.
+    """
+    delta, weight = jax.lax.stop_gradient((delta, weight))
+    norm = jnp.linalg.norm(delta, axis=-1)  # (E, h, w)
+    e = norm.shape[0]
+    used = (weight[..., 0] > 0).reshape(e, -1)
+    flat = jnp.where(used, norm.reshape(e, -1), jnp.nan)
+    med = jnp.nan_to_num(jnp.nanmedian(flat, axis=1), nan=ROBUST_FLOOR)
+    c = k * jnp.maximum(med, ROBUST_FLOOR)[:, None, None]
+    return (1.0 / (1.0 + (norm / c) ** 2))[..., None]
 
 
 def motion_flow(kind: str, params: Any, feat_kf: FrameFeatures, feat_new: FrameFeatures):

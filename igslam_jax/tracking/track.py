@@ -225,7 +225,8 @@ class TrackResult:
         timestamps: (N,) float64 seconds; c2w: (N, 4, 4) float64 camera→world of every frame.
         kf_frames: (K,) int frame index of each keyframe; kf_c2w: (K, 4, 4).
         state: final `TrackerState` (device arrays).
-        metrics: counters and timings (plain Python numbers).
+        metrics: counters and timings (plain Python numbers; `first_frame_seconds` is the
+            first step including its compilation, `fps_after_first` excludes it).
     """
 
     timestamps: onp.ndarray
@@ -268,6 +269,9 @@ def track_sequence(
                 f"({cfg.camera.H_out}, {cfg.camera.W_out}, 3)"
             )
         state, out = step(state, img, onp.float32(stamps[i] - stamps[0]), params, hyper)
+        if i == 0:
+            jax.block_until_ready(out)
+            t_first = time.perf_counter() - t_start  # the step's compilation, mostly
         if progress and i % 10 == 0:
             bar.set_postfix(kf=int(out["num_keyframes"]))
     state = jax.jit(functools.partial(finish, cfg=cfg))(state, params, hyper)
@@ -286,7 +290,9 @@ def track_sequence(
         num_keyframes=k,
         track_seconds=t_track,
         total_seconds=t_total,
+        first_frame_seconds=t_first,
         fps=n / t_total,
+        fps_after_first=(n - 1) / max(t_total - t_first, 1e-9),
         compilations=int(step._cache_size()),
     )
     return TrackResult(
