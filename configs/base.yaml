@@ -33,8 +33,15 @@ mapping:
   iters_per_level: 8
   pyramid_scales: [0.64, 0.8, 1.0]
   theta_base: 128.0
+  thetas: []                   # per-level theta override (coarse to fine); [] = 128/1.25^(L^2)
   point_size: 0.01
   adaptive_point_size: false
+  init_scale: knn              # code: sqrt(p_L x 3-NN mean sq. distance); pixel = footprint rule
+  pixel_scale: 1.0             # init_scale pixel: sigma = pixel_scale sqrt(theta) z / f
+  init_opacity: 0.5
+  insert_mask: all             # code: every sampled pixel; uncovered = where the map misses
+  uncovered_alpha: 0.5
+  uncovered_depth: 0.1
   covariance_mask: true        # paper; false reproduces the official code (mask never applied)
   depth_weight: inv_std        # official code 1/sigma; inv_var = the paper's inverse variance
   densify_every: 150

@@ -144,7 +144,14 @@ class MappingConfig:
     iters_per_level: int = 8  # mapping_itr_num, per pyramid level
     pyramid_scales: tuple[float, ...] = (0.64, 0.8, 1.0)  # coarse to fine
     theta_base: float = 128.0  # sampling factor; level L uses theta_base / 1.25**(L**2)
+    thetas: tuple[float, ...] = ()  # per-level theta (coarse to fine); empty = the rule above
     point_size: float = 0.01  # initial isotropic scale factor p_L = point_size * 1.25**L
+    init_scale: str = "knn"  # knn (code: 3-NN rule) | pixel (pixel_scale * sqrt(theta) * z / f)
+    pixel_scale: float = 1.0  # init_scale=pixel: sigma in sampled-pixel spacings
+    init_opacity: float = 0.5  # opacity of inserted Gaussians (code 0.5)
+    insert_mask: str = "all"  # all (code) | uncovered: only where the map's render misses
+    uncovered_alpha: float = 0.5  # uncovered: accumulated alpha below this ...
+    uncovered_depth: float = 0.1  # ... or |normalised depth - D| > this * D (0 = alpha only)
     adaptive_point_size: bool = False  # p_L = min(0.05, p_L * median depth) (TUM, ScanNet)
     max_depth: float = 100.0  # depth_trunc for initialisation
     covariance_mask: bool = True  # apply the mask (paper); False = code parity (keeps all)

@@ -10,7 +10,9 @@ non-keyframe frame both before and after post-processing and writes to the run d
 * `map.ply` (standard 3DGS layout), `config.yaml` (resolved config);
 * `renders/frame%06d.png` (render | ground truth, after post-processing);
 * `metrics.json`: DESIGN 7 keys after post-processing, `no_post` (the same image metrics before
-  post-processing), `per_frame`, timings;
+  post-processing), `per_frame`, timings (`map_seconds` mapping + post-processing incl. compile,
+  `eval_seconds`, `wall_seconds` of the whole command before writing, `cpu_seconds` of the
+  process: the machine's other load shows as wall >> cpu / cores);
 * `psnr_per_frame.png`.
 
 Without `--data` it maps the built-in synthetic scene (configs/synthetic.yaml).
@@ -67,6 +69,7 @@ def main(args: argparse.Namespace) -> int:
         raise UserError(f"--kf-every: must be >= 1, got {args.kf_every}")
     if not args.depth_noise >= 0:
         raise UserError(f"--depth-noise: must be >= 0, got {args.depth_noise}")
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     cfg = config_from_args(args)
     dataset = open_dataset(cfg)
     n = len(dataset)
@@ -110,6 +113,7 @@ def main(args: argparse.Namespace) -> int:
     bar.close()
     t_map = time.perf_counter() - t0
 
+    t1 = time.perf_counter()
     ev = evaluation_frames(cfg, n, kf_idx)
     summary, per_frame = render_metrics(final, dataset, ev, w2c, cfg, render_dir=out / "renders")
     no_post = None
@@ -132,6 +136,9 @@ def main(args: argparse.Namespace) -> int:
         "post_processing": post is not None,
         "no_post": no_post,
         "map_seconds": t_map,
+        "eval_seconds": time.perf_counter() - t1,
+        "wall_seconds": time.perf_counter() - t_start,
+        "cpu_seconds": time.process_time() - cpu_start,
         "mapping_iterations": mm["step"],
         "depth_noise": args.depth_noise,
         "kf_every": args.kf_every,

@@ -6,11 +6,15 @@ At level L (L = 1 at full resolution, 2 at 0.8, 3 at 0.64):
   (Open3D `random_down_sample`), drawn as the smallest of per-pixel uniform keys so the batch
   has the static size M = ceil(H W / theta_L) with a `valid` mask;
 - back-projected at integer pixel coordinates with the keyframe pose;
-- isotropic scale sigma = sqrt(p_L max(dbar^2, 1e-7)), dbar^2 = mean squared distance to the 3
-  nearest neighbours within this batch (exact, chunked brute force — simple-knn's distCUDA2 is
-  an approximation of the same quantity), p_L = point_size 1.25^L (adaptive: min(0.05,
-  p_L median(D)));
-- opacity 0.5 (logit 0), identity quaternion, colour = the pixel truncated to 8 bits.
+- isotropic scale (`init_scale`):
+  - "knn" (official): sigma = sqrt(p_L max(dbar^2, 1e-7)), dbar^2 = mean squared distance to
+    the 3 nearest neighbours within this batch (exact, chunked brute force — simple-knn's
+    distCUDA2 is an approximation of the same quantity), p_L = point_size 1.25^L (adaptive:
+    min(0.05, p_L median(D)));
+  - "pixel" (ours, SplaTAM-like): sigma = pixel_scale sqrt(theta_L) D / f, i.e. `pixel_scale`
+    times the mean spacing of the sampled pixels back-projected at the pixel's depth (no 3-NN);
+- opacity `opacity` (official 0.5, logit 0), identity quaternion, colour = the pixel truncated
+  to 8 bits.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import jax
 import jax.numpy as jnp
 
 from igslam_jax.mapping.gaussians import GaussianBuffer
+
+INIT_SCALES = ("knn", "pixel")
 
 
 def level_number(scale: float) -> int:
@@ -77,6 +83,9 @@ def gaussians_from_depth(
     point_size: float,
     adaptive_point_size: bool = False,
     max_depth: float = 100.0,
+    init_scale: str = "knn",
+    pixel_scale: float = 1.0,
+    opacity: float = 0.5,
 ) -> GaussianBuffer:
     """A candidate batch of M = ceil(H W / theta) Gaussians (invalid entries hold filler).
 
@@ -89,8 +98,13 @@ def gaussians_from_depth(
       key: PRNG key for the subsample.
       kf_id: () int32 source keyframe slot.
       theta: sampling factor theta_L (static).
-      point_size: p_L (static).
+      point_size: p_L (static; "knn" only).
+      init_scale: "knn" | "pixel" (static, see the module docstring).
+      pixel_scale: sigma in sampled-pixel spacings ("pixel" only, static).
+      opacity: initial opacity in (0, 1) (static).
     """
+    if init_scale not in INIT_SCALES:
+        raise ValueError(f"init_scale must be one of {INIT_SCALES}, got {init_scale!r}")
     h, w = depth.shape
     m = num_candidates(h, w, theta)
     ok = jnp.isfinite(depth) & (depth > 0) & (depth <= max_depth) & keep
@@ -111,19 +125,24 @@ def gaussians_from_depth(
     means = (x_cam - trans) @ rot  # R^T (x - t), row form
     means = jnp.where(valid[:, None], means, 0.0)
 
-    p = point_size
-    if adaptive_point_size:
-        med = jnp.nanmedian(jnp.where(ok, depth, jnp.nan))
-        p = jnp.minimum(0.05, point_size * jnp.where(jnp.isfinite(med), med, 1.0))
-    d2 = jnp.maximum(knn3_sq_dist(means, valid), 1e-7)
-    log_s = 0.5 * jnp.log(p * d2)
+    if init_scale == "pixel":
+        sigma = pixel_scale * math.sqrt(theta) * jnp.maximum(z, 1e-6) / jnp.sqrt(fx * fy)
+        log_s = jnp.log(sigma)
+    else:
+        p = point_size
+        if adaptive_point_size:
+            med = jnp.nanmedian(jnp.where(ok, depth, jnp.nan))
+            p = jnp.minimum(0.05, point_size * jnp.where(jnp.isfinite(med), med, 1.0))
+        d2 = jnp.maximum(knn3_sq_dist(means, valid), 1e-7)
+        log_s = 0.5 * jnp.log(p * d2)
+    logit = math.log(opacity / (1.0 - opacity))
 
     rgb = jnp.floor(jnp.clip(image.reshape(-1, 3)[pix], 0.0, 1.0) * 255.0) / 255.0
     return GaussianBuffer(
         means=means,
         log_scales=jnp.where(valid[:, None], jnp.repeat(log_s[:, None], 3, axis=1), -10.0),
         quats=jnp.zeros((m, 4), means.dtype).at[:, 0].set(1.0),
-        logit_opacities=jnp.where(valid, 0.0, -20.0),
+        logit_opacities=jnp.where(valid, logit, -20.0),
         colors=jnp.where(valid[:, None], rgb, 0.0),
         valid=valid,
         kf_id=jnp.where(valid, kf_id, -1).astype(jnp.int32),

@@ -8,7 +8,8 @@ A cycle for keyframe slot `kf` (compiled once, reused for every keyframe):
       optimiser moments of the written slots and the densification statistics (MonoGS postfix);
    b. `iters_per_level` iterations on the global counter: render every valid window keyframe and
       up to `random_views` random mapped keyframes outside the window, all at the level's
-      resolution in ONE vmapped render (one compiled render per level), sum their losses,
+      resolution with ONE compiled render per level (`lax.map` over the views: on XLA:CPU a
+      vmapped render costs ~4.8x a single one even for one view, measured), sum their losses,
       backpropagate; accumulate the densification
       statistic (per view, |dL/dmeans2d| in NDC units where visible); when counter mod
       densify_every == densify_offset densify (clone/split) + prune (opacity, world size) and
@@ -36,8 +37,14 @@ import jax.numpy as jnp
 from jax import lax
 
 from igslam_jax.config import Hyper, MappingConfig
+from igslam_jax.errors import UserError
 from igslam_jax.mapping import gaussians as gs
-from igslam_jax.mapping.init import gaussians_from_depth, level_number, sampling_factor
+from igslam_jax.mapping.init import (
+    INIT_SCALES,
+    gaussians_from_depth,
+    level_number,
+    sampling_factor,
+)
 from igslam_jax.mapping.losses import mapping_loss
 from igslam_jax.mapping.mask import covariance_mask
 from igslam_jax.mapping.optimizer import (
@@ -91,8 +98,29 @@ class MapperState:
     overflow_tile: jax.Array  # () int32 max tile overflow of any render so far
 
 
+INSERT_MASKS = ("all", "uncovered")
+
+
+def check_config(cfg: MappingConfig) -> None:
+    """UserError naming the key of an inconsistent mapping option."""
+    if cfg.thetas and len(cfg.thetas) != len(cfg.pyramid_scales):
+        raise UserError(
+            f"config key 'mapping.thetas': {len(cfg.thetas)} values for "
+            f"{len(cfg.pyramid_scales)} pyramid scales"
+        )
+    if any(not t >= 1.0 for t in cfg.thetas):
+        raise UserError(f"config key 'mapping.thetas': values must be >= 1, got {cfg.thetas}")
+    if cfg.init_scale not in INIT_SCALES:
+        raise UserError(f"config key 'mapping.init_scale': expected one of {INIT_SCALES}")
+    if cfg.insert_mask not in INSERT_MASKS:
+        raise UserError(f"config key 'mapping.insert_mask': expected one of {INSERT_MASKS}")
+    if not 0.0 < cfg.init_opacity < 1.0:
+        raise UserError("config key 'mapping.init_opacity': must be in (0, 1)")
+
+
 def init_mapper(cfg: MappingConfig, kf_max: int, key: jax.Array) -> MapperState:
-    """An empty map with capacity `cfg.g_max` for `kf_max` keyframe slots."""
+    """An empty map with capacity `cfg.g_max` for `kf_max` keyframe slots (checks `cfg`)."""
+    check_config(cfg)
     g = gs.empty_gaussians(cfg.g_max)
 
     def zero():
@@ -159,7 +187,8 @@ def views_loss(
     height: int,
     width: int,
 ):
-    """Summed mapping loss of V views rendered in ONE vmapped render; invalid views count 0.
+    """Summed mapping loss of V views (one render compiled, mapped over the views); invalid
+    views count 0.
 
     Args:
       params: trainable fields (see optimizer.params_of).
@@ -176,7 +205,8 @@ def views_loss(
     kw = _render_kw(cfg, height, width)
     vms, imgs, deps, vars_, ok = views
 
-    def one(vm, img, dep, var, off):
+    def one(args):
+        vm, img, dep, var, off = args
         out = render(gg, vm, intrinsics, means2d_offset=off, **kw)
         loss = mapping_loss(
             out.colors,
@@ -190,7 +220,7 @@ def views_loss(
         )
         return loss, out.radii, out.overflow
 
-    loss, radii, ov = jax.vmap(one)(vms, imgs, deps, vars_, offsets)
+    loss, radii, ov = lax.map(one, (vms, imgs, deps, vars_, offsets))
     total = jnp.sum(jnp.where(ok, loss, 0.0))
     radii = jnp.where(ok[:, None], radii, 0)
     return total, (radii, jnp.max(jnp.where(ok, ov, 0)))
@@ -286,9 +316,37 @@ def _iteration(
     return lax.cond(is_densify, do_densify, do_step, state)
 
 
+def level_theta(cfg: MappingConfig, level: int) -> float:
+    """theta of pyramid level `level` (index into cfg.pyramid_scales)."""
+    if cfg.thetas:
+        return cfg.thetas[level]
+    return sampling_factor(cfg.theta_base, level_number(cfg.pyramid_scales[level]))
+
+
+def uncovered(
+    g: gs.GaussianBuffer,
+    viewmat: jax.Array,
+    intrinsics: jax.Array,
+    depth: jax.Array,
+    cfg: MappingConfig,
+    height: int,
+    width: int,
+) -> jax.Array:
+    """(h, w) bool: pixels the map leaves uncovered (alpha < uncovered_alpha) or where its
+    normalised depth sum(w z) / alpha misses the target `depth` (h, w) by more than
+    uncovered_depth x depth (SplaTAM-style insertion mask)."""
+    out = render(g, viewmat, intrinsics, **_render_kw(cfg, height, width))
+    miss = out.alphas < cfg.uncovered_alpha
+    if cfg.uncovered_depth > 0:
+        z = out.depths / jnp.maximum(out.alphas, 1e-6)
+        miss = miss | (jnp.abs(z - depth) > cfg.uncovered_depth * depth)
+    return miss
+
+
 def _insert_level(
-    state: MapperState, kfs: KeyframeData, kf: jax.Array, scale: float, cfg: MappingConfig
+    state: MapperState, kfs: KeyframeData, kf: jax.Array, level: int, cfg: MappingConfig
 ) -> MapperState:
+    scale = cfg.pyramid_scales[level]
     h, w = level_size(*kfs.shape, scale)
     big_l = level_number(scale)
     key, sub = jax.random.split(state.key)
@@ -296,18 +354,24 @@ def _insert_level(
     keep = covariance_mask(
         var, threshold=cfg.mask_threshold, kernel=cfg.mask_kernel, enabled=cfg.covariance_mask
     )
+    intr = kfs.intrinsics * scale
+    if cfg.insert_mask == "uncovered":
+        keep = keep & uncovered(state.gaussians, kfs.viewmats[kf], intr, dep, cfg, h, w)
     cand = gaussians_from_depth(
         img,
         dep,
         keep,
         kfs.viewmats[kf],
-        kfs.intrinsics * scale,
+        intr,
         sub,
         kf,
-        theta=sampling_factor(cfg.theta_base, big_l),
+        theta=level_theta(cfg, level),
         point_size=cfg.point_size * 1.25**big_l,
         adaptive_point_size=cfg.adaptive_point_size,
         max_depth=cfg.max_depth,
+        init_scale=cfg.init_scale,
+        pixel_scale=cfg.pixel_scale,
+        opacity=cfg.init_opacity,
     )
     g, written, ov = gs.insert(state.gaussians, cand)
     zeros = jnp.zeros_like(state.grad_accum)
@@ -331,7 +395,7 @@ def occlusion_prune(state: MapperState, kfs: KeyframeData, cfg: MappingConfig) -
     def touched(vm):
         return render(g, vm, kfs.intrinsics, **kw).touched > 0
 
-    seen = jax.vmap(touched)(kfs.viewmats[state.window]) & state.window_valid[:, None]
+    seen = lax.map(touched, kfs.viewmats[state.window]) & state.window_valid[:, None]
     n_obs = jnp.sum(seen, 0)
     full = jnp.all(state.window_valid)
     remove = full & g.valid & (g.kf_id >= state.window[0]) & (n_obs == 0)
@@ -355,9 +419,9 @@ def map_keyframe(
     state = dataclasses.replace(
         state, window=window, window_valid=window_valid, mapped=state.mapped.at[kf].set(True)
     )
-    for scale in cfg.pyramid_scales:
+    for level, scale in enumerate(cfg.pyramid_scales):
         h, w = level_size(*kfs.shape, scale)
-        state = _insert_level(state, kfs, kf, scale, cfg)
+        state = _insert_level(state, kfs, kf, level, cfg)
         state = lax.fori_loop(
             0,
             cfg.iters_per_level,

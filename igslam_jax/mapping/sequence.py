@@ -134,6 +134,12 @@ def map_sequence_batched(
     return mapped, post(state, kfs, hypers)
 
 
+@functools.lru_cache(maxsize=8)
+def _eval_render(cfg: MappingConfig, height: int, width: int):
+    kw = dict(near=cfg.near, k_tile=cfg.k_tile, tile=cfg.tile, backend=cfg.backend)
+    return jax.jit(lambda g, vm, k: render(g, vm, k, width=width, height=height, **kw))
+
+
 def render_frames(
     state: MapperState,
     viewmats: onp.ndarray,
@@ -143,23 +149,12 @@ def render_frames(
     width: int,
 ) -> tuple[onp.ndarray, onp.ndarray]:
     """Render (N, 4, 4) world->camera views of the map: colours (N, H, W, 3) clipped to [0, 1]
-    and depths (N, H, W)."""
-    f = jax.jit(
-        lambda g, vm: render(
-            g,
-            vm,
-            jnp.asarray(intrinsics, jnp.float32),
-            width=width,
-            height=height,
-            near=cfg.near,
-            k_tile=cfg.k_tile,
-            tile=cfg.tile,
-            backend=cfg.backend,
-        )
-    )
+    and depths (N, H, W). One compiled render per (cfg, size), reused across calls."""
+    f = _eval_render(cfg, height, width)
+    k = jnp.asarray(intrinsics, jnp.float32)
     cols, deps = [], []
     for vm in viewmats:
-        out = f(state.gaussians, jnp.asarray(vm, jnp.float32))
+        out = f(state.gaussians, jnp.asarray(vm, jnp.float32), k)
         cols.append(onp.clip(onp.asarray(out.colors), 0.0, 1.0))
         deps.append(onp.asarray(out.depths))
     return onp.stack(cols), onp.stack(deps)
