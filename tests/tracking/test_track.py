@@ -24,12 +24,6 @@ OVERRIDES = [
 ]  # fmt: skip
 
 
-# Deselected by default: in a clean CI run the persistent-cache write of this track_step
-# executable segfaults inside jax's compilation_cache.put_executable_and_time (seen twice,
-# 2026-12-13); run with `pytest -m slow` until that is understood.
-pytestmark = pytest.mark.slow
-
-
 @pytest.fixture(scope="module")
 def run():
     cfg = load_config(None, OVERRIDES)
