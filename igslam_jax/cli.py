@@ -2,12 +2,16 @@
 
 Every sub-command lives in `igslam_jax.commands.<name>` and exposes `add_arguments(parser)` and
 `main(args) -> int`. A `UserError` anywhere prints one line and exits with code 2.
+
+Compiled programs are kept in JAX's persistent compilation cache, so a second run of the same
+configuration starts in seconds: `~/.cache/igslam_jax/xla`, or `$IGSLAM_JAX_CACHE` (empty: off).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from igslam_jax.errors import UserError
@@ -62,8 +66,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def enable_compilation_cache() -> None:
+    """Point JAX's persistent compilation cache at the igslam cache folder (unless set already)."""
+    import jax
+
+    path = os.environ.get("IGSLAM_JAX_CACHE", os.path.expanduser("~/.cache/igslam_jax/xla"))
+    if path and jax.config.jax_compilation_cache_dir is None:
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    enable_compilation_cache()
     try:
         return int(importlib.import_module(args._module).main(args) or 0)
     except UserError as e:
