@@ -33,5 +33,6 @@ hyper:
   # The whole 100-frame path moves the 20x15 BA grid by only ~4 grid px in total (0.02-0.08 px
   # per frame at 160x120, fx/8 = 15): the 4.0 px default would keep the first frame only. 0.1 px
   # inserts a keyframe every 2-4 frames; the redundancy test (0.15) removes the closest ones.
+  # Measured (seed 0, robust_k 0): 0.1/0.15 ATE 2.3 cm, 0.15/0.2 3.2 cm, 0.2/0.3 5.8 cm.
   motion_thresh: 0.1
   keyframe_thresh: 0.15

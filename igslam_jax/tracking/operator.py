@@ -197,8 +197,11 @@ def robust_weight(delta: jax.Array, weight: jax.Array, k: float) -> jax.Array:
     norm = jnp.linalg.norm(delta, axis=-1)  # (E, h, w)
     e = norm.shape[0]
     used = (weight[..., 0] > 0).reshape(e, -1)
-    flat = jnp.where(used, norm.reshape(e, -1), jnp.nan)
-    med = jnp.nan_to_num(jnp.nanmedian(flat, axis=1), nan=ROBUST_FLOOR)
+    ranked = jnp.sort(jnp.where(used, norm.reshape(e, -1), jnp.inf), axis=1)
+    n = jnp.sum(used, axis=1, keepdims=True)
+    mid = jnp.concatenate([(n - 1) // 2, n // 2], axis=1)  # the two middle ranks (numpy median)
+    med = jnp.mean(jnp.take_along_axis(ranked, jnp.maximum(mid, 0), axis=1), axis=1)
+    med = jnp.where(n[:, 0] > 0, med, ROBUST_FLOOR)
     c = k * jnp.maximum(med, ROBUST_FLOOR)[:, None, None]
     return (1.0 / (1.0 + (norm / c) ** 2))[..., None]
 
