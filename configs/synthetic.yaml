@@ -17,14 +17,35 @@ camera:
   W_out: 160
   png_depth_scale: 5000.0
 mapping:
-  # Sized for 160x120 on a 2-core CPU (measured: `igslam map` maps 25 keyframes in 578 s incl.
-  # compile, load ~14): the 25-keyframe map holds ~17.5k Gaussians; k_tile 128 renders ~1.7x
-  # faster than 256; beta 300 instead of 2000. Quality is far from the issue-3 target.
-  g_max: 32768
-  k_tile: 128
-  window_size: 5
-  iters_per_level: 4
-  post_process_iters: 300
+  # Tuned for `igslam map` (GT poses + depth, 25 keyframes) on a 2-core CPU; base.yaml keeps the
+  # official values. Each deviation, measured on the 25-keyframe run (specs: mapping.md 12.5):
+  # - the official sparse init (theta 17/52/102, sigma 0.11-0.14 x RMS-NN, opacity 0.5) covers
+  #   the image only after long training (4 it/level, beta 300: ~19 dB). Instead: one dense
+  #   insertion per keyframe at full resolution (theta 2, sigma = 0.6 sqrt(theta) z/f, opacity
+  #   0.99: alpha 0.97, 22 dB from the insertion alone), only where the map's render misses
+  #   (alpha < 0.5 or depth off by > 10 %), so the map stays at ~13k Gaussians;
+  # - k_tile 256: at 128 the dense map overflowed ~2/3 of the blocks, the cut-off far pairs
+  #   leave holes on the grazing floor, the depth term inflates Gaussians to fill them and
+  #   post-processing diverged (22.9 -> 20.9 dB); 256: overflow 24 blocks of 300 at worst;
+  # - one pyramid level (1.0): insertion and training at full resolution, one compiled render
+  #   shape (the 3-level pyramid was not measured with the dense insertion);
+  # - g_max 16384 (capacity-sized sort/scatter work), window 3 + 1 random view, 6 iterations
+  #   per keyframe (mapping is ~1/3 of the time; post-processing of single views does most);
+  # - post-processing with the official lr_scales 6e-3 peaks and then degrades (Gaussians keep
+  #   growing: 500 / 1000 / 1500 iterations gave 33.8 / 34.5 / 33.8 dB, depth L1 1.57 / 1.70 /
+  #   2.26 cm); with lr_scales 2e-3 (hyper below) 1500 iterations give 35.0 dB / 1.47 cm.
+  g_max: 16384
+  k_tile: 256
+  pyramid_scales: [1.0]
+  thetas: [2.0]
+  init_scale: pixel
+  pixel_scale: 0.6
+  init_opacity: 0.99
+  insert_mask: uncovered
+  window_size: 3
+  random_views: 1
+  iters_per_level: 6
+  post_process_iters: 1500
 tracking:
   # ~25-30 keyframes for 100 frames; global BA over 48 slots ((radius + 2)·2·48 edges) is cheap
   kf_max: 48
@@ -36,3 +57,5 @@ hyper:
   # Measured (seed 0, robust_k 0): 0.1/0.15 ATE 2.3 cm, 0.15/0.2 3.2 cm, 0.2/0.3 5.8 cm.
   motion_thresh: 0.1
   keyframe_thresh: 0.15
+  # mapping: 2e-3 instead of 6e-3 (see the mapping block: limits the growth in post-processing)
+  lr_scales: 2.0e-3

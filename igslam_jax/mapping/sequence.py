@@ -93,7 +93,7 @@ def map_sequence(
       (state after mapping, state after post-processing or None when it is off).
     """
     cycle, post = _compiled(cfg, False)
-    state = init_mapper(cfg, kfs.valid.shape[0], key)
+    state = init_mapper(cfg, kfs.valid.shape[0], jnp.copy(key))  # the cycle donates the state
     for slot in range(int(kfs.valid.sum())):
         state, metrics = cycle(state, kfs, jnp.int32(slot), hyper)
         if on_cycle is not None:
@@ -119,7 +119,7 @@ def map_sequence_batched(
     """
     cycle, post = _compiled(cfg, True)
     b = hypers.lr_tau.shape[0]
-    state = init_mapper(cfg, kfs.valid.shape[0], key)
+    state = init_mapper(cfg, kfs.valid.shape[0], jnp.copy(key))
     state = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b,) + x.shape), state)
     devices = jax.devices()
     if len(devices) > 1 and b % len(devices) == 0:
