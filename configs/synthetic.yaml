@@ -21,25 +21,28 @@ mapping:
   # official values. Each deviation, measured on the 25-keyframe run (specs: mapping.md 12.5):
   # - the official sparse init (theta 17/52/102, sigma 0.11-0.14 x RMS-NN, opacity 0.5) covers
   #   the image only after long training (4 it/level, beta 300: ~19 dB). Instead: one dense
-  #   insertion per keyframe at full resolution (theta 2, sigma = 0.6 sqrt(theta) z/f, opacity
-  #   0.99: alpha 0.97, 22 dB from the insertion alone), only where the map's render misses
-  #   (alpha < 0.5 or depth off by > 10 %), so the map stays at ~13k Gaussians;
+  #   insertion per keyframe at full resolution (theta 2, sigma = pixel_scale sqrt(theta) z/f,
+  #   opacity 0.99; pixel_scale 0.6 gives alpha 0.97 and 22 dB from the insertion alone), only
+  #   where the map's render misses (alpha < 0.5 or depth off by > 10 %; a 3 % depth test
+  #   filled g_max and lost 1.5 dB). pixel_scale 0.45 vs 0.6 after post-processing: 35.5 dB /
+  #   1.32 cm vs 35.0 dB / 1.47 cm (sharper depth edges), 15.5k vs 13.4k Gaussians;
   # - k_tile 256: at 128 the dense map overflowed ~2/3 of the blocks, the cut-off far pairs
   #   leave holes on the grazing floor, the depth term inflates Gaussians to fill them and
   #   post-processing diverged (22.9 -> 20.9 dB); 256: overflow 24 blocks of 300 at worst;
   # - one pyramid level (1.0): insertion and training at full resolution, one compiled render
   #   shape (the 3-level pyramid was not measured with the dense insertion);
-  # - g_max 16384 (capacity-sized sort/scatter work), window 3 + 1 random view, 6 iterations
-  #   per keyframe (mapping is ~1/3 of the time; post-processing of single views does most);
+  # - g_max 16384 (capacity-sized sort/scatter work; the map reaches 15.5k), window 3 + 1
+  #   random view, 6 iterations per keyframe (post-processing of single views does most);
   # - post-processing with the official lr_scales 6e-3 peaks and then degrades (Gaussians keep
   #   growing: 500 / 1000 / 1500 iterations gave 33.8 / 34.5 / 33.8 dB, depth L1 1.57 / 1.70 /
-  #   2.26 cm); with lr_scales 2e-3 (hyper below) 1500 iterations give 35.0 dB / 1.47 cm.
+  #   2.26 cm); with lr_scales 2e-3 (hyper below) 1500 iterations give 35.0 dB / 1.47 cm
+  #   (2500: 35.3 dB / 1.65 cm; lr_scales 1e-3 and 2500: 35.1 dB / 1.50 cm).
   g_max: 16384
   k_tile: 256
   pyramid_scales: [1.0]
   thetas: [2.0]
   init_scale: pixel
-  pixel_scale: 0.6
+  pixel_scale: 0.45
   init_opacity: 0.99
   insert_mask: uncovered
   window_size: 3
