@@ -27,7 +27,7 @@ tracking:
   matcher_fb: false            # matcher forward-backward weighting (2x LK; robust_k is better)
   robust_k: 3.0                # matcher Cauchy reweighting, k x per-edge median revision
 mapping:
-  backend: reference
+  backend: auto                # pallas on a GPU, reference on CPU; or reference | pallas
   window_size: 5
   random_views: 2
   iters_per_level: 8

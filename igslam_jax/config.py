@@ -134,7 +134,7 @@ class TrackingConfig:
 class MappingConfig:
     """IG-SLAM mapper; values from the official code (specs/mapping.md 12.2, 12.15)."""
 
-    backend: str = "reference"  # reference | pallas
+    backend: str = "auto"  # auto (pallas on GPU, reference on CPU) | reference | pallas
     g_max: int = 200_000  # G_MAX: Gaussian capacity
     k_tile: int = 256  # K_TILE: static candidates per 16x16 tile (reference backend)
     tile: int = 16

@@ -56,7 +56,7 @@ from igslam_jax.mapping.optimizer import (
     with_params,
 )
 from igslam_jax.mapping.pyramid import level_size, resize_bilinear
-from igslam_jax.mapping.render import render
+from igslam_jax.mapping.render import BACKENDS, render
 from igslam_jax.mapping.schedule import group_lrs
 
 RESET_OPACITY = 0.4
@@ -116,6 +116,8 @@ def check_config(cfg: MappingConfig) -> None:
         raise UserError(f"config key 'mapping.insert_mask': expected one of {INSERT_MASKS}")
     if not 0.0 < cfg.init_opacity < 1.0:
         raise UserError("config key 'mapping.init_opacity': must be in (0, 1)")
+    if cfg.backend not in BACKENDS:
+        raise UserError(f"config key 'mapping.backend': expected one of {BACKENDS}")
 
 
 def init_mapper(cfg: MappingConfig, kf_max: int, key: jax.Array) -> MapperState:

@@ -103,6 +103,7 @@ def test_uncovered_mask_marks_what_the_map_misses():
         (dict(init_scale="knn3"), "mapping.init_scale"),
         (dict(insert_mask="some"), "mapping.insert_mask"),
         (dict(init_opacity=1.0), "mapping.init_opacity"),
+        (dict(backend="cuda"), "mapping.backend"),
     ],
 )
 def test_bad_options_name_the_key(change, key):
