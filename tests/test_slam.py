@@ -36,7 +36,8 @@ def test_no_retrace_over_100_frames(run):
     assert int(m["keyframes_added"]) >= 8 and int(m["removed"]) >= 1
     cycles = sum(bool(o["mapped"]) for o in outs)
     assert cycles >= 4
-    assert int(state.mapper.step) == cycles * (3 * cfg.mapping.iters_per_level + 1)
+    levels = len(cfg.mapping.pyramid_scales)
+    assert int(state.mapper.step) == cycles * (levels * cfg.mapping.iters_per_level + 1)
     g = [int(o["num_gaussians"]) for o in outs]
     assert max(g) > 0
 
