@@ -37,7 +37,11 @@ mapping:
   #   growing: 500 / 1000 / 1500 iterations gave 33.8 / 34.5 / 33.8 dB, depth L1 1.57 / 1.70 /
   #   2.26 cm); with lr_scales 2e-3 (hyper below) 1500 iterations give 35.0 dB / 1.47 cm
   #   (2500: 35.3 dB / 1.65 cm; lr_scales 1e-3 and 2500: 35.1 dB / 1.50 cm).
+  # - mask_kernel 8: the covariance mask's 32 px filters are sized for 640-wide images; at 160 x
+  #   120 they kept 0-40 % of each keyframe's pixels in `igslam run` (PSNR 18.1 dB), 8 keeps
+  #   30-80 % (30.6 dB; ATE equal).
   g_max: 16384
+  mask_kernel: 8
   k_tile: 256
   pyramid_scales: [1.0]
   thetas: [2.0]
