@@ -3,8 +3,10 @@
 Every sub-command lives in `igslam_jax.commands.<name>` and exposes `add_arguments(parser)` and
 `main(args) -> int`. A `UserError` anywhere prints one line and exits with code 2.
 
-Compiled programs are kept in JAX's persistent compilation cache, so a second run of the same
-configuration starts in seconds: `~/.cache/igslam_jax/xla`, or `$IGSLAM_JAX_CACHE` (empty: off).
+With `IGSLAM_JAX_CACHE=DIR` set, compiled programs are kept in JAX's persistent compilation cache
+in DIR, so a second run of the same configuration starts in seconds. It is off by default: with
+jax 0.10.2 on CPU, reading back the cached tracking-step executable aborted the process once
+(2026-12-13), and a run must not die of its cache.
 """
 
 from __future__ import annotations
@@ -67,10 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def enable_compilation_cache() -> None:
-    """Point JAX's persistent compilation cache at the igslam cache folder (unless set already)."""
+    """Point JAX's persistent compilation cache at $IGSLAM_JAX_CACHE (if set, and not set already)."""
     import jax
 
-    path = os.environ.get("IGSLAM_JAX_CACHE", os.path.expanduser("~/.cache/igslam_jax/xla"))
+    path = os.environ.get("IGSLAM_JAX_CACHE", "")
     if path and jax.config.jax_compilation_cache_dir is None:
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

@@ -1,4 +1,4 @@
-"""The CLI turns JAX's persistent compilation cache on (folder from IGSLAM_JAX_CACHE; empty = off)
+"""The CLI turns JAX's persistent compilation cache on when IGSLAM_JAX_CACHE names a folder (empty = off)
 and a compiled program lands in it. Runs in a subprocess: the test session has its own cache."""
 
 from __future__ import annotations
