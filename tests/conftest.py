@@ -8,9 +8,12 @@ import os
 import jax
 import pytest
 
-_CACHE = os.environ.get("IGSLAM_JAX_CACHE", os.path.expanduser("~/.cache/igslam_jax/xla"))
-jax.config.update("jax_compilation_cache_dir", _CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+# Opt-in: jax 0.10.2 on CPU segfaulted / aborted in the persistent cache's write and read of some
+# executables (tracking step, matcher) in clean CI runs, so CI compiles without it.
+_CACHE = os.environ.get("IGSLAM_JAX_CACHE", "")
+if _CACHE:
+    jax.config.update("jax_compilation_cache_dir", _CACHE)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
 @contextlib.contextmanager
