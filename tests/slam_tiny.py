@@ -13,3 +13,10 @@ TINY = [
     "mapping.post_process_iters=20", "mapping.k_tile=64", "mapping.mask_kernel=8",
     "mapping.densify_every=10", "mapping.densify_offset=3",
 ]  # fmt: skip
+
+# The official sparse insertion (specs/mapping.md 12.5); the synthetic config's dense one is tuned
+# for 160x120 and renders the map to find holes, so tiny map tests pin this instead.
+OFFICIAL_INSERTION = [
+    "mapping.pyramid_scales=[0.64,0.8,1.0]", "mapping.thetas=[]", "mapping.init_scale=knn",
+    "mapping.init_opacity=0.5", "mapping.insert_mask=all", "hyper.lr_scales=6e-3",
+]  # fmt: skip

@@ -11,6 +11,7 @@ import numpy as onp
 import pytest
 from plyfile import PlyData
 from skimage.metrics import peak_signal_noise_ratio
+from slam_tiny import OFFICIAL_INSERTION
 
 from igslam_jax import cli
 from igslam_jax.commands.map import noisy_depth
@@ -21,9 +22,7 @@ TINY = [
     "data.synthetic.num_frames=12", "data.synthetic.fps=6",
     "mapping.g_max=3000", "mapping.iters_per_level=3", "mapping.window_size=3",
     "mapping.post_process_iters=30", "mapping.k_tile=64", "mapping.mask_kernel=8",
-    # the official sparse insertion (the synthetic config's dense one is tuned for 160x120)
-    "mapping.pyramid_scales=[0.64,0.8,1.0]", "mapping.thetas=[]", "mapping.init_scale=knn",
-    "mapping.init_opacity=0.5", "mapping.insert_mask=all", "hyper.lr_scales=6e-3",
+    *OFFICIAL_INSERTION,
 ]  # fmt: skip
 
 

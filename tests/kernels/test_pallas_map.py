@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 
+from slam_tiny import OFFICIAL_INSERTION
+
 from igslam_jax import cli
 
 TINY = [
@@ -17,9 +19,7 @@ TINY = [
     "data.synthetic.num_frames=6", "data.synthetic.fps=3",
     "mapping.g_max=1024", "mapping.iters_per_level=2", "mapping.window_size=2",
     "mapping.post_process_iters=6", "mapping.k_tile=64", "mapping.mask_kernel=4",
-    # the official sparse insertion (the synthetic config's dense one renders to find holes)
-    "mapping.pyramid_scales=[0.64,0.8,1.0]", "mapping.thetas=[]", "mapping.init_scale=knn",
-    "mapping.init_opacity=0.5", "mapping.insert_mask=all", "hyper.lr_scales=6e-3",
+    *OFFICIAL_INSERTION,
 ]  # fmt: skip
 
 
