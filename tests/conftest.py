@@ -1,19 +1,32 @@
-"""Shared test setup: persistent compilation cache, float64 context, small fixtures."""
+"""Shared test setup: compiled-program cleanup, opt-in persistent cache, float64 context."""
 
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 
 import jax
 import pytest
 
-# Opt-in: jax 0.10.2 on CPU segfaulted / aborted in the persistent cache's write and read of some
-# executables (tracking step, matcher) in clean CI runs, so CI compiles without it.
+# Opt-in (IGSLAM_JAX_CACHE=DIR): a clean CI run starts with an empty cache anyway.
 _CACHE = os.environ.get("IGSLAM_JAX_CACHE", "")
 if _CACHE:
     jax.config.update("jax_compilation_cache_dir", _CACHE)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _free_compiled_programs():
+    """Drop every compiled program after each test module.
+
+    Each XLA:CPU executable holds ~6 memory mappings; the whole suite in one process compiles
+    enough of them to reach the kernel's vm.max_map_count (65530), after which the next
+    compilation or persistent-cache access segfaults (measured: 65.2k mappings at the crash).
+    """
+    yield
+    jax.clear_caches()
+    gc.collect()
 
 
 @contextlib.contextmanager

@@ -28,7 +28,6 @@ def run():
     return cfg, ds, step, state, outs
 
 
-@pytest.mark.slow  # failed in two clean CI runs (2026-12-13), passes alone: `pytest -m slow`
 def test_no_retrace_over_100_frames(run):
     cfg, ds, step, state, outs = run
     assert len(outs) == 100

@@ -13,11 +13,6 @@ from igslam_jax.config import load_config
 from igslam_jax.data.synthetic import SyntheticDataset
 from igslam_jax.tracking import track
 
-# Deselected from CI: in a clean CI run (2026-12-13, second session) the process aborted inside
-# jax's persistent-cache *read* of this executable (compilation_cache.get_executable_and_time);
-# the session before, the cache *write* segfaulted. Passes when run alone: `pytest -m slow`.
-pytestmark = pytest.mark.slow
-
 OVERRIDES = [
     "camera.H=48", "camera.W=64", "camera.fx=48", "camera.fy=48", "camera.cx=31.5",
     "camera.cy=23.5", "camera.H_out=48", "camera.W_out=64",
