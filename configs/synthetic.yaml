@@ -32,7 +32,10 @@ mapping:
   # - one pyramid level (1.0): insertion and training at full resolution, one compiled render
   #   shape (the 3-level pyramid was not measured with the dense insertion);
   # - g_max 16384 (capacity-sized sort/scatter work; the map reaches 15.5k), window 3 + 1
-  #   random view, 6 iterations per keyframe (post-processing of single views does most);
+  #   random view, few iterations per keyframe (post-processing of single views does most):
+  #   `igslam run` uses 4 per keyframe and 800 post-processing iterations to stay within 5
+  #   minutes on a 2-core CPU (one iteration of 4 views is ~0.4 s, one post-processing
+  #   iteration ~0.1 s); `igslam map` (configs/synthetic_map.yaml) 6 and 1500;
   # - post-processing with the official lr_scales 6e-3 peaks and then degrades (Gaussians keep
   #   growing: 500 / 1000 / 1500 iterations gave 33.8 / 34.5 / 33.8 dB, depth L1 1.57 / 1.70 /
   #   2.26 cm); with lr_scales 2e-3 (hyper below) 1500 iterations give 35.0 dB / 1.47 cm
@@ -51,12 +54,17 @@ mapping:
   insert_mask: uncovered
   window_size: 3
   random_views: 1
-  iters_per_level: 6
-  post_process_iters: 1500
+  iters_per_level: 4
+  post_process_iters: 800
 tracking:
   # ~25-30 keyframes for 100 frames; global BA over 48 slots ((radius + 2)·2·48 edges) is cheap
   kf_max: 48
   global_e_max: 288
+  # 2-core CPU budget: the window holds ~40 active edges (the operator runs on max_factors
+  # slots, BA on 2x as many), and global BA gets 4 operator steps instead of 6. Measured
+  # (seed 0, igslam run): 100/6 -> 48/4 changed ATE 0.16 -> 0.19 cm, KF step 2.5 -> 1.4 s.
+  max_factors: 48
+  global_iters: 4
 hyper:
   # The whole 100-frame path moves the 20x15 BA grid by only ~4 grid px in total (0.02-0.08 px
   # per frame at 160x120, fx/8 = 15): the 4.0 px default would keep the first frame only. 0.1 px

@@ -2,9 +2,9 @@
 memory and map size for `igslam run`'s pipeline on the synthetic scene.
 
 Runs `slam.init_state` -> `slam_step` per frame -> `finish` -> `evaluate` in this process,
-timing the compile (first frame), the steady-state frames (split into frames with and without a
-mapping cycle), `finish` and the evaluation; peak RSS from the OS; map size = valid Gaussians
-and the PLY bytes. Writes a markdown table and a per-frame time plot.
+timing the compile (first frame), the steady-state frames (tracking only, keyframe, keyframe
+with a mapping cycle, global BA), `finish` per phase and the evaluation; peak RSS from the OS;
+map size = valid Gaussians and the PLY bytes. Writes a markdown table and a per-frame time plot.
 
     python experiments/runtime_memory.py [--config configs/synthetic.yaml] [--set ...] [--out DIR]
 """
@@ -30,6 +30,16 @@ from igslam_jax.data.registry import open_dataset  # noqa: E402
 from igslam_jax.io.ply import write_ply  # noqa: E402
 from igslam_jax.io.rundir import peak_rss_mb  # noqa: E402
 
+KINDS = ("tracking only", "keyframe", "keyframe + mapping cycle", "global BA")
+
+
+def _kind(out: dict, global_ba: bool) -> str:
+    if global_ba:
+        return KINDS[3]
+    if bool(out["mapped"]):
+        return KINDS[2]
+    return KINDS[1] if bool(out["is_keyframe"]) else KINDS[0]
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -42,13 +52,17 @@ def main() -> None:
     n = len(ds)
     state = slam.init_state(cfg, cfg.hyper.to_hyper(), ds[0])
     step = slam.make_step()
-    times, mapped = [], []
+    times, kinds = [], []
+    runs = 0
     t_all = time.perf_counter()
     for i in range(n):
         t0 = time.perf_counter()
         state, out = step(state, slam.frame_input(ds[i], ds.timestamps[0]))
-        mapped.append(bool(out["mapped"]))  # blocks: the frame is done
+        out = jax.device_get(out)  # blocks: the frame is done
         times.append(time.perf_counter() - t0)
+        ran = int(state.tracker.metrics["global_ba_runs"])
+        kinds.append(_kind(out, ran > runs))
+        runs = ran
     t_loop = time.perf_counter() - t_all
     t0 = time.perf_counter()
     res = slam.finish(state, ds)
@@ -61,24 +75,32 @@ def main() -> None:
         num_g = write_ply(Path(d) / "map.ply", jax.device_get(res.mapper.gaussians))
         ply_mb = (Path(d) / "map.ply").stat().st_size / 2**20
     steady = onp.asarray(times[1:])
-    mp = onp.asarray(mapped[1:])
+    kind = onp.asarray(kinds[1:])
     row = {
         "frames": n,
         "keyframes": len(res.kf_frames),
         "first_frame_s (compile)": times[0],
-        "frame_ms_tracking_only": 1e3 * float(onp.mean(steady[~mp])) if (~mp).any() else None,
-        "frame_ms_with_mapping": 1e3 * float(onp.mean(steady[mp])) if mp.any() else None,
-        "loop_s": t_loop,
-        "finish_s": t_finish,
-        "eval_s": t_eval,
-        "fps_steady": float(len(steady) / steady.sum()),
-        "fps_total": n / (t_loop + t_finish),
-        "peak_rss_mb": peak_rss_mb(),
-        "num_gaussians": num_g,
-        "ply_mb": ply_mb,
-        "ate_rmse_m": ev["ate_rmse_m"],
-        "psnr": ev["psnr"],
     }
+    for k in KINDS:
+        sel = kind == k
+        row[f"{k}: frames"] = int(sel.sum())
+        row[f"{k}: ms/frame"] = 1e3 * float(onp.mean(steady[sel])) if sel.any() else None
+        row[f"{k}: total s"] = float(onp.sum(steady[sel]))
+    row.update(
+        {
+            "loop_s": t_loop,
+            "finish_s": t_finish,
+            **{f"finish: {k}_s": v for k, v in res.metrics["finish_seconds"].items()},
+            "eval_s": t_eval,
+            "fps_steady": float(len(steady) / steady.sum()),
+            "fps_total": n / (t_loop + t_finish),
+            "peak_rss_mb": peak_rss_mb(),
+            "num_gaussians": num_g,
+            "ply_mb": ply_mb,
+            "ate_rmse_m": ev["ate_rmse_m"],
+            "psnr": ev["psnr"],
+        }
+    )
     dev = jax.devices()[0]
     lines = [
         f"Runtime and memory: {ds.name}, {cfg.camera.W_out}x{cfg.camera.H_out}, "
@@ -99,8 +121,9 @@ def main() -> None:
     (out / "runtime_memory.json").write_text(json.dumps(row, indent=2))
     fig, ax = plt.subplots(figsize=(7, 3.5))
     idx = onp.arange(1, n)
-    ax.plot(idx[~mp], 1e3 * steady[~mp], ".", label="tracking only")
-    ax.plot(idx[mp], 1e3 * steady[mp], "o", ms=3, label="with a mapping cycle")
+    for k, marker in zip(KINDS, ".osx", strict=True):
+        sel = kind == k
+        ax.plot(idx[sel], 1e3 * steady[sel], marker, ms=4, label=k)
     ax.set_xlabel("frame")
     ax.set_ylabel("ms per frame")
     ax.set_yscale("log")

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import time
 from typing import Any
 
 import jax
@@ -215,7 +216,8 @@ class SlamResult:
         mapper: final `MapperState` (after post-processing when it is on).
         mapper_no_post: the map before post-processing (None when post-processing is off).
         state: final `SlamState` (tracker after the final global BA).
-        metrics: counters (tracking, mapping overflow) as Python numbers.
+        metrics: counters (tracking, mapping overflow) as Python numbers, and `finish_seconds`
+            {global_ba, map_remaining, filler, post_processing} (each including its compilation).
     """
 
     timestamps: onp.ndarray
@@ -237,24 +239,37 @@ def finish(state: SlamState, dataset, *, post_processing: bool | None = None) ->
     """
     cfg = state.cfg
     ba, cycle, post = _finish_programs(cfg)
-    tracker = ba(state.tracker, state.params, state.hyper)
+    seconds, clock = {}, [time.perf_counter()]
+
+    def lap(name: str, value: Any) -> Any:
+        jax.block_until_ready(value)
+        now = time.perf_counter()
+        seconds[name] = now - clock[0]
+        clock[0] = now
+        return value
+
+    tracker = lap("global_ba", ba(state.tracker, state.params, state.hyper))
     mapper, next_map = state.mapper, int(state.next_map)
     count = int(tracker.kf.count)
     if bool(tracker.initialized):
         for slot in range(next_map, count):
             mapper = cycle(mapper, tracker.kf, jnp.int32(slot), state.hyper)
         next_map = max(next_map, count)
-    poses = filler.fill_trajectory(tracker, dataset, state.params, state.hyper, cfg=cfg)
+    mapper = lap("map_remaining", mapper)
+    poses = lap(
+        "filler", filler.fill_trajectory(tracker, dataset, state.params, state.hyper, cfg=cfg)
+    )
     do_post = cfg.mapping.post_processing if post_processing is None else post_processing
     no_post = None
     if do_post and count > 0:
         no_post = jax.tree_util.tree_map(jnp.copy, mapper)
-        mapper = post(mapper, tracker.kf, state.hyper)
+        mapper = lap("post_processing", post(mapper, tracker.kf, state.hyper))
     state = dataclasses.replace(state, tracker=tracker, mapper=mapper, next_map=jnp.int32(next_map))
     kf_frames = onp.asarray(jax.device_get(tracker.kf.frame[:count]))
     c2w = onp.asarray(lie.c2w_matrix_from_pose(jnp.asarray(poses)), onp.float64)
     metrics = {k: v.item() for k, v in jax.device_get(tracker.metrics).items()}
     metrics.update({k: int(v) for k, v in jax.device_get(mapper_metrics(mapper)).items()})
+    metrics["finish_seconds"] = seconds
     return SlamResult(
         timestamps=onp.asarray(dataset.timestamps, onp.float64),
         c2w=c2w,

@@ -4,15 +4,21 @@ from __future__ import annotations
 
 import argparse
 
-from igslam_jax.config import SlamConfig, load_config
+from igslam_jax.config import CONFIG_DIR, SlamConfig, load_config
 
 
-def add_input_arguments(parser: argparse.ArgumentParser, default_out: str | None = None) -> None:
-    """`--data`, `--config`, `--set` (and `--out` when the command writes a run directory)."""
+def add_input_arguments(
+    parser: argparse.ArgumentParser,
+    default_out: str | None = None,
+    default_config: str = "synthetic.yaml",
+) -> None:
+    """`--data`, `--config` (default: `default_config` in configs/), `--set` (and `--out` when
+    the command writes a run directory)."""
     parser.add_argument("--data", default=None, metavar="PATH", help="dataset root (data.path)")
     parser.add_argument(
-        "--config", default=None, help="YAML config (default: configs/synthetic.yaml)"
+        "--config", default=None, help=f"YAML config (default: configs/{default_config})"
     )
+    parser.set_defaults(default_config=default_config)
     if default_out is not None:
         parser.add_argument("--out", default=default_out, metavar="DIR", help="run directory")
     parser.add_argument(
@@ -33,4 +39,11 @@ def overrides_from_args(args: argparse.Namespace) -> list[str]:
 
 
 def config_from_args(args: argparse.Namespace) -> SlamConfig:
-    return load_config(args.config, overrides_from_args(args))
+    return load_config(config_path(args), overrides_from_args(args))
+
+
+def config_path(args: argparse.Namespace) -> str:
+    """`--config`, or the command's default config file."""
+    if args.config is not None:
+        return args.config
+    return str(CONFIG_DIR / getattr(args, "default_config", "synthetic.yaml"))

@@ -15,7 +15,8 @@ non-keyframe frame both before and after post-processing and writes to the run d
   process: the machine's other load shows as wall >> cpu / cores);
 * `psnr_per_frame.png`.
 
-Without `--data` it maps the built-in synthetic scene (configs/synthetic.yaml).
+Without `--data` it maps the built-in synthetic scene (configs/synthetic_map.yaml: the scene's
+config with more mapping iterations, as mapping from ground truth has no tracking cost).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from igslam_jax.mapping.sequence import keyframe_data, map_sequence
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_input_arguments(parser, default_out="runs/map")
+    add_input_arguments(parser, default_out="runs/map", default_config="synthetic_map.yaml")
     parser.add_argument("--kf-every", type=int, default=4, help="keyframe every N frames")
     parser.add_argument(
         "--depth-noise",

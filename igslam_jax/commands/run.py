@@ -166,10 +166,13 @@ def main(args: argparse.Namespace) -> int:
     every = cfg.run.checkpoint_every
     bar = tqdm(total=n, initial=start, desc="slam", unit="frame", disable=args.no_progress)
     t_run = time.perf_counter()
-    i, done = start, start
+    i, done, t_first = start, start, 0.0
     try:
         for i in range(start, n):
             state, step_out = step(state, frames.track_input(i, t0))
+            if i == start:
+                jax.block_until_ready(step_out)
+                t_first = time.perf_counter() - t_run  # mostly the compilation
             done = i + 1
             if every and done % every == 0 and done < n:
                 checkpoint(done, elapsed + time.perf_counter() - t_run)
@@ -193,7 +196,9 @@ def main(args: argparse.Namespace) -> int:
     result = slam.finish(state, frames)
     jax.block_until_ready(result.mapper)
     t_total = t_track + time.perf_counter() - t1
+    t2 = time.perf_counter()
     ev = slam.evaluate(result, frames, render_dir=out / "renders", skip=frames.bad)
+    t_eval = time.perf_counter() - t2
 
     write_tum_trajectory(out / "trajectory.txt", result.timestamps, result.c2w)
     kf = result.kf_frames
@@ -219,9 +224,17 @@ def main(args: argparse.Namespace) -> int:
         "no_post": ev["no_post"],
         "track_map_seconds": t_track,
         "total_seconds": t_total,
+        "seconds": {
+            "first_step": t_first,
+            "track_map": t_track,
+            **m["finish_seconds"],
+            "evaluation": t_eval,
+        },
         "compilations": int(step._cache_size()),
         "unreadable_frames": {str(k): v for k, v in frames.bad.items()},
-        "counters": {k: v for k, v in m.items() if k not in OVERFLOW_KEYS},
+        "counters": {
+            k: v for k, v in m.items() if k not in OVERFLOW_KEYS and k != "finish_seconds"
+        },
         "per_frame": ev["per_frame"],
     }
     full = write_metrics(out, metrics)
