@@ -8,7 +8,6 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from igslam_jax.config import HyperConfig, MappingConfig, stack_hypers
 from igslam_jax.mapping import gaussians as gs
@@ -157,7 +156,6 @@ def test_occlusion_prune_removes_unseen_new_gaussians_only():
     np.testing.assert_array_equal(np.asarray(out2.gaussians.valid)[:4], [True] * 4)
 
 
-@pytest.mark.slow
 def test_vmapped_schedules_equal_separate_runs():
     """Same numbers per schedule (1e-4 relative) from one vmapped run and separate runs.
 
