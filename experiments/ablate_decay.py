@@ -3,7 +3,8 @@
 Schedules (x6 spatial_lr_scale as the official code): constant 1.6e-6, constant 5e-5, constant
 1.6e-4, and 1.6e-4 -> 1.6e-6 decaying over tau. All map the same keyframes of the synthetic scene
 (GT poses + GT depth, a keyframe every --kf-every frames) with the same PRNG key; the table gives
-PSNR and depth L1 on every-5th non-keyframe frame, before and after post-processing.
+PSNR and depth L1 on every-5th non-keyframe frame, before and after post-processing, and a bar
+plot of both.
 
     python experiments/ablate_decay.py [--frames 60 --kf-every 4 --post-iters 500] \
         [--schedules const_1.6e-6,decay] [--set mapping.window_size=3 ...] [--out DIR]
@@ -15,16 +16,24 @@ import argparse
 import dataclasses
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
 import jax
 import numpy as onp
 
-from igslam_jax.config import load_config, stack_hypers
-from igslam_jax.data.synthetic import SyntheticDataset
-from igslam_jax.eval.protocol import eval_frame_indices
-from igslam_jax.mapping.sequence import evaluate_map, keyframe_data, map_sequence_batched
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ablate_depth_loss import before_after_bars  # noqa: E402
+
+from igslam_jax.config import load_config, stack_hypers  # noqa: E402
+from igslam_jax.data.synthetic import SyntheticDataset  # noqa: E402
+from igslam_jax.eval.protocol import eval_frame_indices  # noqa: E402
+from igslam_jax.mapping.sequence import (  # noqa: E402
+    evaluate_map,
+    keyframe_data,
+    map_sequence_batched,
+)
 
 SPATIAL = 6.0
 SCHEDULES = {
@@ -119,6 +128,8 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "ablate_decay.md").write_text(table + "\n")
     (out / "ablate_decay.json").write_text(json.dumps({"rows": rows, "wall_s": wall}, indent=2))
+    labels = [r["schedule"].replace("_to_", "\n→ ") for r in rows]
+    before_after_bars(rows, labels, out / "ablate_decay.png")
 
 
 if __name__ == "__main__":

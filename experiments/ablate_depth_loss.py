@@ -37,6 +37,25 @@ from igslam_jax.eval.protocol import eval_frame_indices  # noqa: E402
 from igslam_jax.mapping.sequence import evaluate_map, keyframe_data, map_sequence  # noqa: E402
 
 
+def before_after_bars(rows: list[dict], labels: list[str], path: Path) -> None:
+    """Bar plot of PSNR and depth L1 per row (`before` / `after` post-processing dicts)."""
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    x = onp.arange(len(rows))
+    for ax, key, label in (
+        (axes[0], "psnr", "PSNR [dB]"),
+        (axes[1], "depth_l1_cm", "depth L1 [cm]"),
+    ):
+        ax.bar(x - 0.2, [r["before"][key] for r in rows], 0.4, label="no post")
+        ax.bar(x + 0.2, [r["after"][key] for r in rows], 0.4, label="post")
+        ax.set_xticks(x, labels)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def load_keyframes(cfg, frames: int, kf_every: int, depth_noise: float, seed: int = 0):
     """Synthetic frames -> (KeyframeData, eval arrays (imgs, deps, w2c, intr), n, kf_idx)."""
     ds = SyntheticDataset(cfg)
@@ -118,20 +137,9 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "ablate_depth_loss.md").write_text(table + "\n")
     (out / "ablate_depth_loss.json").write_text(json.dumps(rows, indent=2))
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
-    x = onp.arange(len(rows))
-    for ax, key, label in (
-        (axes[0], "psnr", "PSNR [dB]"),
-        (axes[1], "depth_l1_cm", "depth L1 [cm]"),
-    ):
-        ax.bar(x - 0.2, [r["before"][key] for r in rows], 0.4, label="no post")
-        ax.bar(x + 0.2, [r["after"][key] for r in rows], 0.4, label="post")
-        ax.set_xticks(x, [r["variant"].split(" ")[0] for r in rows])
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3, axis="y")
-    axes[0].legend()
-    fig.tight_layout()
-    fig.savefig(out / "ablate_depth_loss.png", dpi=120)
+    before_after_bars(
+        rows, [r["variant"].split(" ")[0] for r in rows], out / "ablate_depth_loss.png"
+    )
 
 
 if __name__ == "__main__":
