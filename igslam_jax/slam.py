@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as onp
 
-from igslam_jax.config import Hyper, SlamConfig
+from igslam_jax.config import DataConfig, Hyper, RunConfig, SlamConfig
 from igslam_jax.errors import UserError
 from igslam_jax.geometry import lie
 from igslam_jax.mapping.mapper import KeyframeData, MapperState, init_mapper, map_keyframe
@@ -72,7 +72,9 @@ class SlamState:
         next_map: () int32 keyframe slot the mapper takes next (all slots below are mapped).
         hyper: `Hyper` of () float32 knobs (traced; differentiable).
         params: droid update-operator parameters (None for the matcher).
-        cfg: static `SlamConfig`.
+        cfg: static `SlamConfig` with `data` and `run` at their defaults: no program reads them,
+            so one compiled step serves every sequence (length, path, checkpoint cadence) that
+            shares the camera, tracking, mapping and evaluation settings.
     """
 
     tracker: TrackerState
@@ -119,7 +121,7 @@ def init_state(
         next_map=jnp.zeros((), jnp.int32),
         hyper=hyper,
         params=params,
-        cfg=cfg,
+        cfg=dataclasses.replace(cfg, data=DataConfig(), run=RunConfig()),
     )
 
 

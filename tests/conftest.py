@@ -16,17 +16,31 @@ if _CACHE:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
+def _memory_mappings() -> tuple[int, int]:
+    """(mappings of this process, the kernel's vm.max_map_count); (1, 1) where unknown."""
+    try:
+        with open("/proc/self/maps") as f:
+            used = sum(1 for _ in f)
+        with open("/proc/sys/vm/max_map_count") as f:
+            return used, int(f.read())
+    except (OSError, ValueError):
+        return 1, 1
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _free_compiled_programs():
-    """Drop every compiled program after each test module.
+    """Drop every compiled program after a test module once half the mapping limit is used.
 
     Each XLA:CPU executable holds ~6 memory mappings; the whole suite in one process compiles
     enough of them to reach the kernel's vm.max_map_count (65530), after which the next
     compilation or persistent-cache access segfaults (measured: 65.2k mappings at the crash).
+    Until then modules share compiled programs (the tiny `slam_step` compiles in ~50 s).
     """
     yield
-    jax.clear_caches()
-    gc.collect()
+    used, limit = _memory_mappings()
+    if used >= limit // 2:
+        jax.clear_caches()
+        gc.collect()
 
 
 @contextlib.contextmanager

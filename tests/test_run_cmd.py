@@ -6,20 +6,16 @@ frame is skipped with a warning naming it."""
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as onp
 import pytest
 from plyfile import PlyData
+from slam_tiny import TINY
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from slam_tiny import TINY  # noqa: E402
-
-from igslam_jax import cli  # noqa: E402
-from igslam_jax.commands import run as run_cmd  # noqa: E402
-from igslam_jax.errors import UserError  # noqa: E402
-from igslam_jax.io.trajectory import read_tum_trajectory  # noqa: E402
+from igslam_jax import cli
+from igslam_jax.commands import run as run_cmd
+from igslam_jax.errors import UserError
+from igslam_jax.io.trajectory import read_tum_trajectory
 
 SETS = [*TINY, "data.max_frames=30", "run.checkpoint_every=10"]
 
