@@ -1,17 +1,29 @@
-"""Pure-jnp tile compositor (the `reference` backend; specs/mapping.md 2.5, 3.1, 4.3).
+"""Pure-jnp block compositor (the `reference` backend; specs/mapping.md 2.5, 3.1, 4.3).
 
-Tiles (the renderer passes 8 x 8 blocks) are composited in groups of GROUP_PIXELS pixels
-(`lax.map` over groups), one `lax.scan` step per candidate slot k (front to back), each step
-updating the (tiles, P) per-pixel state exactly as Inria's per-pixel loop does:
-alpha = min(0.99, o exp(power)); skip if power > 0 or alpha < 1/255; stop (without compositing)
-once T (1 - alpha) < 1e-4. Only per-pixel state lives in memory, never (tiles, K, P).
+Blocks (the renderer passes 8 x 8 pixel blocks, each with its K front-to-back candidates) are
+composited in groups of GROUP_PIXELS pixels (`lax.map` over groups), one `lax.scan` step per
+candidate slot k, each step updating the (blocks, P) per-pixel state exactly as Inria's per-pixel
+loop does: alpha = min(0.99, o exp(power)); skip if power > 0 or alpha < 1/255; stop (without
+compositing) once T (1 - alpha) < 1e-4. The scans carry per-pixel state only; the backward scan
+also emits two (K, blocks, P) arrays per group (GROUP_PIXELS x K floats each).
 
 Gradients: `composite` has a `custom_vjp` whose backward is a second front-to-back scan using
 the closed forms of specs/mapping.md 3.1 (it needs only the forward outputs C, D, T_final), so
-reverse mode costs about two forward passes instead of autodiff's residual stacks (measured
-~5x slower at 320 x 240). The alpha clamp gets its true derivative (zero where
-o exp(power) > 0.99, as gsplat; Inria passes it straight through). `composite_autodiff` is the
-same forward without the custom rule: forward-mode capable, used to test the custom backward.
+reverse mode costs about two forward passes instead of autodiff's residual stacks. The alpha
+clamp gets its true derivative (zero where o exp(power) > 0.99, as gsplat; Inria passes it
+straight through). `composite_autodiff` is the same forward without the custom rule:
+forward-mode capable, used to test the custom backward.
+
+Two layouts make this fast on XLA:CPU (measured at 320 x 240 / 50k Gaussians on the 2-core
+machine: compositor forward+backward 530 -> 276 ms, experiments/bench_render.py):
+- software pipelining: step k gets slot k's alpha (backward: its masked Gaussian factor) in the
+  carry and computes slot k+1's. A loop-carried value is materialised once; computed inside the
+  step, XLA re-derived it inside every fusion reading it (each colour channel, each pixel sum).
+- the backward scan emits, per (slot, pixel), the blending weight w and dL/draw * gauss; the
+  per-candidate sums over the block's pixels then are two matmuls: against the block-local pixel
+  moments (1, x, y, x², xy, y²) (dx = X - x with X the centre relative to the block corner, so
+  sum q dx² = X² sum q - 2 X sum q x + sum q x²) and against the output cotangents. Reductions
+  over 64 pixels inside the scan cost more than all the rest of the step.
 
 Candidate features (last axis of `feats`, F = 10): mean x, mean y, conic qa, qb, qc, opacity,
 r, g, b, depth.
@@ -31,149 +43,153 @@ N_FEATS = 10  # candidate feature layout, see the module docstring
 GROUP_PIXELS = 8192  # pixels composited together per scan; keeps the per-step state in cache
 
 
-def _alpha(f: jax.Array, valid: jax.Array, px: jax.Array, py: jax.Array):
-    """Per-pixel alpha of one candidate per tile.
+def _power(f: jax.Array, px: jax.Array, py: jax.Array):
+    """dx, dy and the Gaussian exponent (all (T, P)) of one candidate per block.
 
     Args:
-        f: (T, F) candidate features; valid: (T,) bool; px, py: (T, P) pixel centres.
-
-    Returns:
-        dx, dy, gauss, raw (= o * gauss), alpha (0 where skipped), used mask; all (T, P).
+        f: (T, F) candidate features; px, py: (T, P) pixel centres.
     """
     dx = f[:, 0, None] - px
     dy = f[:, 1, None] - py
-    qa, qb, qc, o = f[:, 2, None], f[:, 3, None], f[:, 4, None], f[:, 5, None]
-    power = -0.5 * (qa * dx * dx + qc * dy * dy) - qb * dx * dy
+    power = -0.5 * (f[:, 2, None] * dx * dx + f[:, 4, None] * dy * dy) - f[:, 3, None] * dx * dy
+    return dx, dy, power
+
+
+def _gauss(f: jax.Array, valid: jax.Array, px: jax.Array, py: jax.Array) -> jax.Array:
+    """(T, P) exp(power) where the candidate is composited-eligible, 0 where it is skipped.
+
+    Args:
+        f: (T, F) candidate features; valid: (T,) bool; px, py: (T, P) pixel centres.
+    """
+    _, _, power = _power(f, px, py)
     gauss = jnp.exp(jnp.minimum(power, 0.0))
-    raw = o * gauss
-    alpha = jnp.minimum(ALPHA_MAX, raw)
+    alpha = jnp.minimum(ALPHA_MAX, f[:, 5, None] * gauss)
     used = valid[:, None] & (power <= 0.0) & (alpha >= ALPHA_MIN)
-    return dx, dy, gauss, raw, jnp.where(used, alpha, 0.0), used
+    return jnp.where(used, gauss, 0.0)
 
 
-def _scan_inputs(feats: jax.Array, valid: jax.Array):
-    """Slot-major scan inputs: (K, T, F) features and (K, T) validity."""
-    return jnp.moveaxis(feats, 1, 0), jnp.moveaxis(valid, 1, 0)
+def _alpha(f: jax.Array, gauss: jax.Array) -> jax.Array:
+    """(T, P) alpha from `_gauss` (0 where skipped). f: (T, F) candidate features."""
+    return jnp.minimum(ALPHA_MAX, f[:, 5, None] * gauss)
 
 
-def _init_state(n_t: int, n_p: int, dtype):
-    """Front-to-back state: T (T, P), alive (T, P), colour sums (3, T, P), depth sum (T, P)."""
-    return (
-        jnp.ones((n_t, n_p), dtype),
-        jnp.ones((n_t, n_p), bool),
-        jnp.zeros((3, n_t, n_p), dtype),
-        jnp.zeros((n_t, n_p), dtype),
-    )
+def _slots(feats: jax.Array, valid: jax.Array):
+    """Slot-major scan inputs: slot k's (K, T, F) features, and slot k+1's features / validity."""
+    f, v = jnp.moveaxis(feats, 1, 0), jnp.moveaxis(valid, 1, 0)
+    nxt = tuple(jnp.concatenate([a[1:], jnp.zeros_like(a[:1])]) for a in (f, v))
+    return f, v, (f,) + nxt
 
 
-def _forward(feats: jax.Array, valid: jax.Array, pix: jax.Array, inside: jax.Array):
-    px, py = pix[..., 0], pix[..., 1]
+def _pixels(origins: jax.Array, local: jax.Array):
+    """(T, P) pixel-centre x and y from block corners (T, 2) and local centres (P, 2)."""
+    return origins[:, None, 0] + local[None, :, 0], origins[:, None, 1] + local[None, :, 1]
+
+
+def _forward(feats, valid, origins, local, inside):
+    px, py = _pixels(origins, local)
+    f, v, xs = _slots(feats, valid)
 
     def step(carry, xs):
-        trans, alive, color, depth = carry
-        f, v = xs
-        _, _, _, _, alpha, used = _alpha(f, v, px, py)
+        trans, alive, cols, gauss = carry
+        fk, f_next, v_next = xs
+        alpha = _alpha(fk, gauss)
         t_next = trans * (1.0 - alpha)
         keep = alive & (t_next >= T_MIN)
         w = jnp.where(keep, alpha * trans, 0.0)
-        color = color + w[None] * f[:, 6:9].T[:, :, None]
-        depth = depth + w * f[:, 9, None]
-        touched = jnp.sum(keep & used & inside, axis=1, dtype=jnp.int32)
-        return (jnp.where(keep, t_next, trans), keep, color, depth), touched
+        cols = cols + w[None] * fk[:, 6:10].T[:, :, None]
+        touched = jnp.sum(keep & (alpha > 0.0) & inside, axis=1, dtype=jnp.int32)
+        carry = (jnp.where(keep, t_next, trans), keep, cols, _gauss(f_next, v_next, px, py))
+        return carry, touched
 
-    init = _init_state(feats.shape[0], px.shape[1], feats.dtype)
-    (trans, _, color, depth), touched = lax.scan(step, init, _scan_inputs(feats, valid))
-    return jnp.moveaxis(color, 0, -1), depth, 1.0 - trans, jnp.moveaxis(touched, 0, 1)
+    init = (
+        jnp.ones_like(px),
+        jnp.ones(px.shape, bool),
+        jnp.zeros((4, *px.shape), px.dtype),
+        _gauss(f[0], v[0], px, py),
+    )
+    (trans, _, cols, _), touched = lax.scan(step, init, xs)
+    return jnp.moveaxis(cols[:3], 0, -1), cols[3], 1.0 - trans, jnp.moveaxis(touched, 0, 1)
 
 
-def composite_autodiff(feats, valid, pix, inside):
-    """Composite every tile over its candidates (plain autodiff; see module docstring).
+def composite_autodiff(feats, valid, origins, local, inside):
+    """Composite every block over its candidates (plain autodiff; see module docstring).
 
     Args:
-        feats: (T, K, F) candidate features, front to back per tile.
+        feats: (T, K, F) candidate features, front to back per block.
         valid: (T, K) bool real candidates.
-        pix: (T, P, 2) pixel centres of each tile.
+        origins: (T, 2) top-left pixel corner (x, y) of each block.
+        local: (P, 2) pixel centres relative to the block corner (the same for every block).
         inside: (T, P) bool pixel lies in the image (only counts towards `touched`).
 
     Returns:
         color (T, P, 3), depth (T, P), alpha (T, P), touched (T, K) int32 pixels composited.
     """
-    return _forward(feats, valid, pix, inside)
+    return _forward(feats, valid, origins, local, inside)
 
 
 @jax.custom_vjp
-def composite(feats, valid, pix, inside):
+def composite(feats, valid, origins, local, inside):
     """`composite_autodiff` with the hand-written backward scan (same arguments and results)."""
-    return _forward(feats, valid, pix, inside)
+    return _forward(feats, valid, origins, local, inside)
 
 
-def _composite_fwd(feats, valid, pix, inside):
-    color, depth, alpha, touched = _forward(feats, valid, pix, inside)
-    return (color, depth, alpha, touched), (feats, valid, pix, color, depth, alpha)
+def _composite_fwd(feats, valid, origins, local, inside):
+    color, depth, alpha, touched = _forward(feats, valid, origins, local, inside)
+    return (color, depth, alpha, touched), (feats, valid, origins, local, color, depth, alpha)
 
 
 def _composite_bwd(res, cts):
-    feats, valid, pix, color_f, depth_f, alpha_f = res
+    feats, valid, origins, local, color_f, depth_f, alpha_f = res
     g_color, g_depth, g_alpha, _ = cts
-    px, py = pix[..., 0], pix[..., 1]
-    g_color = jnp.moveaxis(g_color, -1, 0)  # (3, T, P)
+    px, py = _pixels(origins, local)
+    f, v, xs = _slots(feats, valid)
+    g4 = jnp.concatenate([jnp.moveaxis(g_color, -1, 0), g_depth[None]])  # (4, T, P)
     g_trans_f = g_alpha * (1.0 - alpha_f)  # dA/dalpha_k = T_final / (1 - alpha_k)
     # rest = g_C . (C - S_k) + g_D (D - SD_k): the cotangent-weighted colour/depth behind k.
-    rest0 = jnp.sum(g_color * jnp.moveaxis(color_f, -1, 0), 0) + g_depth * depth_f
+    rest0 = jnp.sum(g_color * color_f, -1) + g_depth * depth_f
 
     def step(carry, xs):
-        trans, alive, rest = carry
-        f, v = xs
-        dx, dy, gauss, raw, alpha, used = _alpha(f, v, px, py)
+        trans, alive, rest, gauss = carry
+        fk, f_next, v_next = xs
+        raw = fk[:, 5, None] * gauss
+        alpha = jnp.minimum(ALPHA_MAX, raw)
         t_next = trans * (1.0 - alpha)
         keep = alive & (t_next >= T_MIN)
-        comp = keep & used
-        w = jnp.where(comp, alpha * trans, 0.0)
-        e = jnp.sum(g_color * f[:, 6:9].T[:, :, None], 0) + g_depth * f[:, 9, None]
+        w = jnp.where(keep, alpha * trans, 0.0)
+        e = sum(g4[c] * fk[:, 6 + c, None] for c in range(4))
         rest = rest - w * e
         d_alpha = trans * e - (rest - g_trans_f) / (1.0 - alpha)
-        d_raw = jnp.where(comp & (raw < ALPHA_MAX), d_alpha, 0.0)
-        q = d_raw * f[:, 5, None] * gauss  # dL/dpower
-        sums = jnp.sum(
-            jnp.stack(
-                [q * dx, q * dy, q * dx * dx, q * dx * dy, q * dy * dy, d_raw * gauss]
-                + [w * g_color[c] for c in range(3)]
-                + [w * g_depth]
-            ),
-            axis=-1,
-        )  # (F, T): partial sums over the tile's pixels
-        qa, qb, qc = f[:, 2], f[:, 3], f[:, 4]
-        grads = jnp.concatenate(
-            [
-                jnp.stack(
-                    [
-                        -(qa * sums[0] + qb * sums[1]),
-                        -(qb * sums[0] + qc * sums[1]),
-                        -0.5 * sums[2],
-                        -sums[3],
-                        -0.5 * sums[4],
-                    ],
-                    -1,
-                ),
-                sums[5:].T,
-            ],
-            -1,
-        )  # (T, F)
-        return (jnp.where(keep, t_next, trans), keep, rest), grads
+        d_raw = jnp.where(keep & (raw < ALPHA_MAX), d_alpha, 0.0) * gauss  # dL/d(o gauss) gauss
+        carry = (jnp.where(keep, t_next, trans), keep, rest, _gauss(f_next, v_next, px, py))
+        return carry, (w, d_raw)
 
-    init = (jnp.ones_like(px), jnp.ones(px.shape, bool), rest0)
-    _, grads = lax.scan(step, init, _scan_inputs(feats, valid))
-    return jnp.moveaxis(grads, 0, 1), None, None, None
+    init = (jnp.ones_like(px), jnp.ones(px.shape, bool), rest0, _gauss(f[0], v[0], px, py))
+    _, (w, d_raw) = lax.scan(step, init, xs)  # (K, T, P) each
+    lx, ly = local[:, 0], local[:, 1]
+    moments = jnp.stack([jnp.ones_like(lx), lx, ly, lx * lx, lx * ly, ly * ly], -1)  # (P, 6)
+    m0, mx, my, mxx, mxy, myy = jnp.einsum("ktp,pm->mkt", d_raw, moments)  # (K, T) each
+    sums_c = jnp.einsum("ktp,ctp->ktc", w, g4)  # (K, T, 4) colour and depth gradients
+    x = f[..., 0] - origins[None, :, 0]  # (K, T) centre relative to the block corner
+    y = f[..., 1] - origins[None, :, 1]
+    o, qa, qb, qc = f[..., 5], f[..., 2], f[..., 3], f[..., 4]
+    s_x = o * (x * m0 - mx)  # sum over pixels of dL/dpower * dx
+    s_y = o * (y * m0 - my)
+    s_xx = o * (x * x * m0 - 2.0 * x * mx + mxx)
+    s_xy = o * (x * y * m0 - x * my - y * mx + mxy)
+    s_yy = o * (y * y * m0 - 2.0 * y * my + myy)
+    geom = [-(qa * s_x + qb * s_y), -(qb * s_x + qc * s_y), -0.5 * s_xx, -s_xy, -0.5 * s_yy, m0]
+    grads = jnp.concatenate([jnp.stack(geom, -1), sums_c], -1)  # (K, T, F)
+    return jnp.moveaxis(grads, 0, 1), None, None, None, None
 
 
 composite.defvjp(_composite_fwd, _composite_bwd)
 
 
-def composite_tiles(feats, valid, pix, inside, *, autodiff: bool = False):
+def composite_tiles(feats, valid, origins, local, inside, *, autodiff: bool = False):
     """`composite` (or `composite_autodiff`) over groups of GROUP_PIXELS pixels; same shapes."""
     fn = composite_autodiff if autodiff else composite
     n_t = feats.shape[0]
-    group = max(1, min(GROUP_PIXELS // pix.shape[1], n_t))
+    group = max(1, min(GROUP_PIXELS // local.shape[0], n_t))
     n_g = -(-n_t // group)
     pad = n_g * group - n_t
 
@@ -181,5 +197,9 @@ def composite_tiles(feats, valid, pix, inside, *, autodiff: bool = False):
         a = jnp.pad(a, [(0, pad)] + [(0, 0)] * (a.ndim - 1))
         return a.reshape(n_g, group, *a.shape[1:])
 
-    outs = lax.map(lambda x: fn(*x), tuple(grouped(a) for a in (feats, valid, pix, inside)))
+    def one(x):
+        f, v, o, i = x
+        return fn(f, v, o, local, i)
+
+    outs = lax.map(one, tuple(grouped(a) for a in (feats, valid, origins, inside)))
     return tuple(o.reshape(n_g * group, *o.shape[2:])[:n_t] for o in outs)

@@ -46,15 +46,15 @@ class RenderOutput:
     overflow: jax.Array  # () int32 blocks rendered with fewer candidates than reach them
 
 
-def _tile_pixels(width: int, height: int, tile: int, dtype) -> tuple[jax.Array, jax.Array]:
-    """Pixel centres (n_tiles, tile², 2) of every tile (or block) and their in-image mask."""
-    gx, gy = tile_grid(width, height, tile)
-    ty, tx = jnp.divmod(jnp.arange(gx * gy), gx)
-    py, px = jnp.divmod(jnp.arange(tile * tile), tile)
-    x = tx[:, None] * tile + px[None, :]
-    y = ty[:, None] * tile + py[None, :]
-    pix = jnp.stack([x, y], -1).astype(dtype) + 0.5
-    return pix, (x < width) & (y < height)
+def _blocks(width: int, height: int, block: int, dtype):
+    """Block corners (n_blocks, 2), local pixel centres (block², 2), in-image mask (n_blocks, block²)."""
+    gx, gy = tile_grid(width, height, block)
+    by, bx = jnp.divmod(jnp.arange(gx * gy), gx)
+    ly, lx = jnp.divmod(jnp.arange(block * block), block)
+    origins = (jnp.stack([bx, by], -1) * block).astype(dtype)
+    local = jnp.stack([lx, ly], -1).astype(dtype) + 0.5
+    inside = (bx[:, None] * block + lx[None] < width) & (by[:, None] * block + ly[None] < height)
+    return origins, local, inside
 
 
 def _untile(a: jax.Array, width: int, height: int, tile: int) -> jax.Array:
@@ -166,9 +166,9 @@ def render(
             overflow=pallas.tile_overflow(pairs),
         )
     cand = jnp.where(bins.mask[..., None], feats[bins.ids], 0.0)  # (n_tiles, K, F)
-    pix, inside = _tile_pixels(width, height, BLOCK, feats.dtype)
+    origins, local, inside = _blocks(width, height, BLOCK, feats.dtype)
     color, depth, alpha, touched = reference.composite_tiles(
-        cand, bins.mask, pix, inside, autodiff=backend == "reference_autodiff"
+        cand, bins.mask, origins, local, inside, autodiff=backend == "reference_autodiff"
     )
     touched = (
         jnp.zeros((g,), jnp.float32)
