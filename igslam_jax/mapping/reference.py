@@ -5,10 +5,7 @@ composited in groups of GROUP_PIXELS pixels (`lax.map` over groups), one `lax.sc
 candidate slot k, each step updating the (blocks, P) per-pixel state exactly as Inria's per-pixel
 loop does: alpha = min(0.99, o exp(power)); skip if power > 0 or alpha < 1/255; stop (without
 compositing) once T (1 - alpha) < 1e-4. The scans carry per-pixel state only; the backward scan
-also emits two (CHUNK, blocks, P) arrays per chunk. Slots run in chunks of CHUNK: a chunk is
-skipped (lax.cond) once no block of the group lists that many candidates or every in-image pixel
-of the group has stopped, so the work follows the real candidate counts and saturation, not K
-(the renderer orders blocks by count, so a group's blocks have similar counts).
+also emits two (K, blocks, P) arrays per group (GROUP_PIXELS x K floats each).
 
 Gradients: `composite` has a `custom_vjp` whose backward is a second front-to-back scan using
 the closed forms of specs/mapping.md 3.1 (it needs only the forward outputs C, D, T_final), so
@@ -18,7 +15,7 @@ straight through). `composite_autodiff` is the same forward without the custom r
 forward-mode capable, used to test the custom backward.
 
 Two layouts make this fast on XLA:CPU (measured at 320 x 240 / 50k Gaussians on the 2-core
-machine: compositor forward+backward 530 -> 276 ms before the chunk skipping):
+machine: compositor forward+backward 530 -> 276 ms, experiments/bench_render.py):
 - software pipelining: step k gets slot k's alpha (backward: its masked Gaussian factor) in the
   carry and computes slot k+1's. A loop-carried value is materialised once; computed inside the
   step, XLA re-derived it inside every fusion reading it (each colour channel, each pixel sum).
@@ -44,7 +41,6 @@ ALPHA_MAX = 0.99
 T_MIN = 1e-4
 N_FEATS = 10  # candidate feature layout, see the module docstring
 GROUP_PIXELS = 8192  # pixels composited together per scan; keeps the per-step state in cache
-CHUNK = 32  # slots per skippable chunk of the scans
 
 
 def _power(f: jax.Array, px: jax.Array, py: jax.Array):
@@ -78,12 +74,8 @@ def _alpha(f: jax.Array, gauss: jax.Array) -> jax.Array:
 
 
 def _slots(feats: jax.Array, valid: jax.Array):
-    """Slot-major scan inputs, K padded to whole chunks: slot k's (K', T, F) features, and the
-    (features, validity) of slot k+1."""
-    k = feats.shape[1]
-    pad = -k % min(CHUNK, k)
-    f = jnp.pad(jnp.moveaxis(feats, 1, 0), ((0, pad), (0, 0), (0, 0)))
-    v = jnp.pad(jnp.moveaxis(valid, 1, 0), ((0, pad), (0, 0)))
+    """Slot-major scan inputs: slot k's (K, T, F) features, and slot k+1's features / validity."""
+    f, v = jnp.moveaxis(feats, 1, 0), jnp.moveaxis(valid, 1, 0)
     nxt = tuple(jnp.concatenate([a[1:], jnp.zeros_like(a[:1])]) for a in (f, v))
     return f, v, (f,) + nxt
 
@@ -91,25 +83,6 @@ def _slots(feats: jax.Array, valid: jax.Array):
 def _pixels(origins: jax.Array, local: jax.Array):
     """(T, P) pixel-centre x and y from block corners (T, 2) and local centres (P, 2)."""
     return origins[:, None, 0] + local[None, :, 0], origins[:, None, 1] + local[None, :, 1]
-
-
-def _chunked_scan(step, init, xs, n, inside, empty):
-    """`step(carry, chunk_xs)` over consecutive chunks of min(CHUNK, K) slots of xs (K on the
-    leading axis). A chunk runs only while some of the first n slots remain and some in-image
-    pixel is alive (carry[1], inside: (T, P)); a skipped chunk leaves the carry and emits
-    `empty` (one slot's output) per slot. Returns (carry, (K, ...) outputs)."""
-    k = xs[0].shape[0]
-    c = min(CHUNK, k)
-
-    def chunk(carry, args):
-        j, xc = args
-        live = (j * c < n) & jnp.any(carry[1] & inside)
-        skipped = jnp.broadcast_to(empty, (c, *empty.shape))
-        return lax.cond(live, lambda a: step(a, xc), lambda a: (a, skipped), carry)
-
-    chunks = tuple(a.reshape(k // c, c, *a.shape[1:]) for a in xs)
-    carry, out = lax.scan(chunk, init, (jnp.arange(k // c), chunks))
-    return carry, out.reshape(k, *out.shape[2:])
 
 
 def _forward(feats, valid, origins, local, inside):
@@ -134,13 +107,8 @@ def _forward(feats, valid, origins, local, inside):
         jnp.zeros((4, *px.shape), px.dtype),
         _gauss(f[0], v[0], px, py),
     )
-    n = jnp.max(jnp.sum(valid, 1))
-    empty = jnp.zeros(px.shape[:1], jnp.int32)
-    (trans, _, cols, _), touched = _chunked_scan(
-        lambda c, x: lax.scan(step, c, x), init, xs, n, inside, empty
-    )
-    touched = jnp.moveaxis(touched[: feats.shape[1]], 0, 1)
-    return jnp.moveaxis(cols[:3], 0, -1), cols[3], 1.0 - trans, touched
+    (trans, _, cols, _), touched = lax.scan(step, init, xs)
+    return jnp.moveaxis(cols[:3], 0, -1), cols[3], 1.0 - trans, jnp.moveaxis(touched, 0, 1)
 
 
 def composite_autodiff(feats, valid, origins, local, inside):
@@ -167,20 +135,11 @@ def composite(feats, valid, origins, local, inside):
 
 def _composite_fwd(feats, valid, origins, local, inside):
     color, depth, alpha, touched = _forward(feats, valid, origins, local, inside)
-    return (color, depth, alpha, touched), (
-        feats,
-        valid,
-        origins,
-        local,
-        inside,
-        color,
-        depth,
-        alpha,
-    )
+    return (color, depth, alpha, touched), (feats, valid, origins, local, color, depth, alpha)
 
 
 def _composite_bwd(res, cts):
-    feats, valid, origins, local, inside, color_f, depth_f, alpha_f = res
+    feats, valid, origins, local, color_f, depth_f, alpha_f = res
     g_color, g_depth, g_alpha, _ = cts
     px, py = _pixels(origins, local)
     f, v, xs = _slots(feats, valid)
@@ -204,30 +163,23 @@ def _composite_bwd(res, cts):
         carry = (jnp.where(keep, t_next, trans), keep, rest, _gauss(f_next, v_next, px, py))
         return carry, (w, d_raw)
 
+    init = (jnp.ones_like(px), jnp.ones(px.shape, bool), rest0, _gauss(f[0], v[0], px, py))
+    _, (w, d_raw) = lax.scan(step, init, xs)  # (K, T, P) each
     lx, ly = local[:, 0], local[:, 1]
     moments = jnp.stack([jnp.ones_like(lx), lx, ly, lx * lx, lx * ly, ly * ly], -1)  # (P, 6)
-
-    def run(carry, xc):
-        carry, (w, d_raw) = lax.scan(step, carry, xc)  # (c, T, P) each for the chunk's c slots
-        fc = xc[0]
-        m0, mx, my, mxx, mxy, myy = jnp.einsum("ktp,pm->mkt", d_raw, moments)  # (c, T) each
-        sums_c = jnp.einsum("ktp,ctp->ktc", w, g4)  # (c, T, 4) colour and depth gradients
-        x = fc[..., 0] - origins[None, :, 0]  # centre relative to the block corner
-        y = fc[..., 1] - origins[None, :, 1]
-        o, qa, qb, qc = fc[..., 5], fc[..., 2], fc[..., 3], fc[..., 4]
-        s_x = o * (x * m0 - mx)  # sum over pixels of dL/dpower * dx
-        s_y = o * (y * m0 - my)
-        s_xx = o * (x * x * m0 - 2.0 * x * mx + mxx)
-        s_xy = o * (x * y * m0 - x * my - y * mx + mxy)
-        s_yy = o * (y * y * m0 - 2.0 * y * my + myy)
-        geom = [-(qa * s_x + qb * s_y), -(qb * s_x + qc * s_y), -0.5 * s_xx, -s_xy, -0.5 * s_yy, m0]
-        return carry, jnp.concatenate([jnp.stack(geom, -1), sums_c], -1)  # (c, T, F)
-
-    init = (jnp.ones_like(px), jnp.ones(px.shape, bool), rest0, _gauss(f[0], v[0], px, py))
-    n = jnp.max(jnp.sum(valid, 1))
-    empty = jnp.zeros(f.shape[1:], f.dtype)
-    _, grads = _chunked_scan(run, init, xs, n, inside, empty)  # (K', T, F)
-    return jnp.moveaxis(grads[: feats.shape[1]], 0, 1), None, None, None, None
+    m0, mx, my, mxx, mxy, myy = jnp.einsum("ktp,pm->mkt", d_raw, moments)  # (K, T) each
+    sums_c = jnp.einsum("ktp,ctp->ktc", w, g4)  # (K, T, 4) colour and depth gradients
+    x = f[..., 0] - origins[None, :, 0]  # (K, T) centre relative to the block corner
+    y = f[..., 1] - origins[None, :, 1]
+    o, qa, qb, qc = f[..., 5], f[..., 2], f[..., 3], f[..., 4]
+    s_x = o * (x * m0 - mx)  # sum over pixels of dL/dpower * dx
+    s_y = o * (y * m0 - my)
+    s_xx = o * (x * x * m0 - 2.0 * x * mx + mxx)
+    s_xy = o * (x * y * m0 - x * my - y * mx + mxy)
+    s_yy = o * (y * y * m0 - 2.0 * y * my + myy)
+    geom = [-(qa * s_x + qb * s_y), -(qb * s_x + qc * s_y), -0.5 * s_xx, -s_xy, -0.5 * s_yy, m0]
+    grads = jnp.concatenate([jnp.stack(geom, -1), sums_c], -1)  # (K, T, F)
+    return jnp.moveaxis(grads, 0, 1), None, None, None, None
 
 
 composite.defvjp(_composite_fwd, _composite_bwd)

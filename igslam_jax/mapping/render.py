@@ -165,19 +165,15 @@ def render(
             means2d=means2d,
             overflow=pallas.tile_overflow(pairs),
         )
-    # Blocks composite in order of decreasing candidate count, so that each group of blocks
-    # has similar counts and its scan skips the chunks none of them needs (reference.py).
-    order = jnp.argsort(-jnp.sum(bins.mask, 1), stable=True)  # (n_blocks,)
-    ids, mask = bins.ids[order], bins.mask[order]
-    cand = jnp.where(mask[..., None], feats[ids], 0.0)  # (n_blocks, K, F)
+    cand = jnp.where(bins.mask[..., None], feats[bins.ids], 0.0)  # (n_tiles, K, F)
     origins, local, inside = _blocks(width, height, BLOCK, feats.dtype)
     color, depth, alpha, touched = reference.composite_tiles(
-        cand, mask, origins[order], local, inside[order], autodiff=backend == "reference_autodiff"
+        cand, bins.mask, origins, local, inside, autodiff=backend == "reference_autodiff"
     )
-    back = jnp.argsort(order)  # block -> its position in `order`
-    color, depth, alpha = color[back], depth[back], alpha[back]
     touched = (
-        jnp.zeros((g,), jnp.float32).at[ids].add(jnp.where(mask, touched, 0).astype(jnp.float32))
+        jnp.zeros((g,), jnp.float32)
+        .at[bins.ids]
+        .add(jnp.where(bins.mask, touched, 0).astype(jnp.float32))
     )
     return RenderOutput(
         colors=_untile(color, width, height, BLOCK),
