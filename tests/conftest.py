@@ -1,16 +1,33 @@
-"""Shared test setup: compiled-program cleanup, opt-in persistent cache, float64 context."""
+"""Shared test setup: compile settings, shared compilation cache, compiled-program cleanup,
+float64 context."""
 
 from __future__ import annotations
 
 import contextlib
 import gc
 import os
+from pathlib import Path
 
 import jax
 import pytest
 
-# Opt-in (IGSLAM_JAX_CACHE=DIR): a clean CI run starts with an empty cache anyway.
-_CACHE = os.environ.get("IGSLAM_JAX_CACHE", "")
+# The suite is dominated by XLA:CPU compilation, so tests compile with LLVM optimisation level 0
+# (set before any backend starts; the CLI subprocesses inherit it). Measured on the 2-core
+# machine: tests/mapping/test_mapper.py 119 -> 86 s; tests/test_slam.py + test_resume.py +
+# mapping/test_render.py, which run more steps, 232 -> 225 s. Benchmarks and `igslam` itself
+# keep the default level.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
+    ).strip()
+
+# One persistent compilation cache for the whole run (IGSLAM_JAX_CACHE=DIR overrides it): both
+# xdist workers and the CLI subprocesses reuse each other's programs, and so do modules that run
+# after `_free_compiled_programs` dropped the in-memory ones.
+_CACHE = os.environ.setdefault(
+    "IGSLAM_JAX_CACHE",
+    str(Path(__file__).resolve().parent.parent / ".pytest_cache" / "jax-compilation-cache"),
+)
 if _CACHE:
     jax.config.update("jax_compilation_cache_dir", _CACHE)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
