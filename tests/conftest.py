@@ -75,3 +75,26 @@ def x64():
     """Run a test body in float64 (jax_enable_x64) without changing other tests."""
     with _x64():
         yield
+
+
+# The longest modules first (measured on the 2-core machine, slowest first), so that the two
+# xdist workers (`--dist loadfile`) do not end with one of them running a long module alone:
+# in collection order these end-to-end modules came last and left a tail of several minutes.
+_SLOW_MODULES = (
+    "test_pallas_map.py",
+    "test_map_cmd.py",
+    "test_resume.py",
+    "test_sharded_ablation.py",
+    "test_grad_pipeline.py",
+    "test_run_cmd.py",
+    "test_mapper.py",
+    "test_slam.py",
+    "test_track.py",
+)
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(_SLOW_MODULES)}
+    items.sort(
+        key=lambda item: rank.get(item.path.name, len(rank))
+    )  # stable: the rest keeps its order
