@@ -95,6 +95,5 @@ _SLOW_MODULES = (
 
 def pytest_collection_modifyitems(items):
     rank = {name: i for i, name in enumerate(_SLOW_MODULES)}
-    items.sort(
-        key=lambda item: rank.get(item.path.name, len(rank))
-    )  # stable: the rest keeps its order
+    # A stable sort: the other modules keep their collection order.
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))

@@ -39,20 +39,12 @@ from igslam_jax.mapping.project import ALPHA_MIN
 
 ALPHA_MAX = 0.99
 T_MIN = 1e-4
-N_FEATS = 10  # candidate feature layout, see the module docstring
 GROUP_PIXELS = 8192  # pixels composited together per scan; keeps the per-step state in cache
 
 
-def _power(f: jax.Array, px: jax.Array, py: jax.Array):
-    """dx, dy and the Gaussian exponent (all (T, P)) of one candidate per block.
-
-    Args:
-        f: (T, F) candidate features; px, py: (T, P) pixel centres.
-    """
-    dx = f[:, 0, None] - px
-    dy = f[:, 1, None] - py
-    power = -0.5 * (f[:, 2, None] * dx * dx + f[:, 4, None] * dy * dy) - f[:, 3, None] * dx * dy
-    return dx, dy, power
+def _alpha(f: jax.Array, gauss: jax.Array) -> jax.Array:
+    """(T, P) alpha from `_gauss` (0 where skipped). f: (T, F) candidate features."""
+    return jnp.minimum(ALPHA_MAX, f[:, 5, None] * gauss)
 
 
 def _gauss(f: jax.Array, valid: jax.Array, px: jax.Array, py: jax.Array) -> jax.Array:
@@ -61,16 +53,12 @@ def _gauss(f: jax.Array, valid: jax.Array, px: jax.Array, py: jax.Array) -> jax.
     Args:
         f: (T, F) candidate features; valid: (T,) bool; px, py: (T, P) pixel centres.
     """
-    _, _, power = _power(f, px, py)
+    dx = f[:, 0, None] - px
+    dy = f[:, 1, None] - py
+    power = -0.5 * (f[:, 2, None] * dx * dx + f[:, 4, None] * dy * dy) - f[:, 3, None] * dx * dy
     gauss = jnp.exp(jnp.minimum(power, 0.0))
-    alpha = jnp.minimum(ALPHA_MAX, f[:, 5, None] * gauss)
-    used = valid[:, None] & (power <= 0.0) & (alpha >= ALPHA_MIN)
+    used = valid[:, None] & (power <= 0.0) & (_alpha(f, gauss) >= ALPHA_MIN)
     return jnp.where(used, gauss, 0.0)
-
-
-def _alpha(f: jax.Array, gauss: jax.Array) -> jax.Array:
-    """(T, P) alpha from `_gauss` (0 where skipped). f: (T, F) candidate features."""
-    return jnp.minimum(ALPHA_MAX, f[:, 5, None] * gauss)
 
 
 def _slots(feats: jax.Array, valid: jax.Array):
