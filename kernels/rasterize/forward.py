@@ -31,6 +31,7 @@ from igslam_jax.mapping.reference import ALPHA_MAX, ALPHA_MIN, T_MIN
 N_FEATS = 10  # record length (layout in the module docstring)
 COMPILER_PARAMS = plt.CompilerParams(num_warps=8, num_stages=1)  # GPU: the Triton backend
 CHUNK = 16  # records per early-exit check; also the granularity of the count stores
+ZERO_WIDTH = 1024  # lanes per zero-fill store (`zero_fill`)
 
 
 def padded_pairs(max_pairs: int) -> int:
@@ -72,20 +73,26 @@ def record_alpha(f, valid, px, py):
 
 
 def zero_fill(ref, lo, hi, rows: int | None = None):
-    """Write zeros to ref[..., lo:hi] (last axis) in CHUNK-wide masked stores."""
-    lanes = jnp.arange(CHUNK, dtype=jnp.int32)
+    """Write zeros to ref[..., lo:hi] (last axis) in masked stores of up to ZERO_WIDTH lanes.
+
+    Wide stores matter for the padding the last tile owns (E_PAD - pairs slots): in interpret
+    mode every store copies the whole output, so CHUNK-wide stores made the backward quadratic
+    in E_PAD (measured: 5.3 s vs 0.23 s per render for an 8k-slot buffer at 32 x 24).
+    """
     size = ref.shape[-1]
+    width = min(ZERO_WIDTH, 1 << (size.bit_length() - 1))  # a power of two (Triton) <= size
+    lanes = jnp.arange(width, dtype=jnp.int32)
 
     def body(s):
-        at = jnp.minimum(s, size - CHUNK)  # stays inside the buffer; the mask keeps [s, hi)
+        at = jnp.minimum(s, size - width)  # stays inside the buffer; the mask keeps [s, hi)
         mask = (at + lanes >= s) & (at + lanes < hi)
-        zeros = jnp.zeros((CHUNK,), ref.dtype)
+        zeros = jnp.zeros((width,), ref.dtype)
         if rows is None:
-            plt.store(ref.at[pl.ds(at, CHUNK)], zeros, mask=mask)
+            plt.store(ref.at[pl.ds(at, width)], zeros, mask=mask)
         else:
             for c in range(rows):
-                plt.store(ref.at[jnp.int32(c), pl.ds(at, CHUNK)], zeros, mask=mask)
-        return s + CHUNK
+                plt.store(ref.at[jnp.int32(c), pl.ds(at, width)], zeros, mask=mask)
+        return s + width
 
     lax.while_loop(lambda s: s < hi, body, lo)
 

@@ -1,9 +1,9 @@
 """`igslam map --set mapping.backend=pallas` against the reference backend on one tiny synthetic
 setting: the Pallas kernels (interpret mode on CPU) must give the same PSNR within 0.1 dB.
 
-About a minute here (interpret mode is ~10x slower than the reference). Measured 2026-12-13 on the 2-core
-machine at 64x48 with the issue's command, 17.48 dB (reference, 39 s) vs 17.50 dB (pallas, 403 s).
-"""
+About 40 s here. Measured 2026-12-17 on the 2-core machine: 38 s for both runs (284 s before the
+kernels' zero fill of the pair-buffer padding used wide stores: in interpret mode every store
+copies the whole output)."""
 
 from __future__ import annotations
 
