@@ -197,14 +197,17 @@ def check_decay(dtype, iters: int, rel_step: float):
     def loss(x, g0, views, intr, hyper):
         return decay_loss(x, g0, views, intr, hyper, cfg, iters)
 
-    f = jax.jit(loss)
-    grad = jax.jit(jax.grad(loss))(x0, g0, views, intr, hyper)
+    # one compiled program for the gradient and the finite differences (compilation dominates)
+    value_and_grad = jax.jit(jax.value_and_grad(loss))
+    grad = value_and_grad(x0, g0, views, intr, hyper)[1]
+
+    def f(x):
+        return value_and_grad(x, g0, views, intr, hyper)[0]
+
     fd = []
     for k in range(3):
         e = jnp.zeros(3, dtype).at[k].set(rel_step * x0[k])
-        fd.append(
-            (f(x0 + e, g0, views, intr, hyper) - f(x0 - e, g0, views, intr, hyper)) / (2 * e[k])
-        )
+        fd.append((f(x0 + e) - f(x0 - e)) / (2 * e[k]))
     return onp.asarray(grad), onp.asarray(fd)
 
 
@@ -212,14 +215,18 @@ def check_ba(dtype, rel_step: float, directions: int = 3):
     """(autodiff directional derivatives, finite differences) along random target directions."""
     prob, target, gauss, rintr, ref = ba_problem(dtype)
     data = (prob, gauss, rintr, ref)
-    f = jax.jit(ba_loss)
-    grad = jax.jit(jax.grad(ba_loss))(target, *data)
+    value_and_grad = jax.jit(jax.value_and_grad(ba_loss))  # one program for AD and FD
+    grad = value_and_grad(target, *data)[1]
+
+    def f(t):
+        return value_and_grad(t, *data)[0]
+
     rng = onp.random.default_rng(1)
     ad, fd = [], []
     for _ in range(directions):
         d = jnp.asarray(rng.standard_normal(target.shape), dtype)
         ad.append(float(jnp.sum(grad * d)))
-        fp, fm = f(target + rel_step * d, *data), f(target - rel_step * d, *data)
+        fp, fm = f(target + rel_step * d), f(target - rel_step * d)
         fd.append(float((fp - fm) / (2 * rel_step)))
     return onp.asarray(ad), onp.asarray(fd), float(jnp.linalg.norm(grad))
 

@@ -77,23 +77,58 @@ def x64():
         yield
 
 
-# The longest modules first (measured on the 2-core machine, slowest first), so that the two
-# xdist workers (`--dist loadfile`) do not end with one of them running a long module alone:
-# in collection order these end-to-end modules came last and left a tail of several minutes.
+# Test scheduling under `pytest -n 2 --dist loadfile` (the README's command). Measured on the
+# 2-core machine (2026-12-17, seconds per module): the longest modules go first, so that the two
+# workers do not end with one of them running a long module alone (xdist's default order, by
+# number of tests per module, put the end-to-end modules last and left a tail of minutes).
 _SLOW_MODULES = (
-    "test_pallas_map.py",
-    "test_map_cmd.py",
-    "test_resume.py",
-    "test_sharded_ablation.py",
-    "test_grad_pipeline.py",
-    "test_run_cmd.py",
-    "test_mapper.py",
-    "test_slam.py",
-    "test_track.py",
+    "test_slam.py",  # with test_resume.py and test_run_cmd.py: ~280 s when compiled separately
+    "test_ba.py",  # 108
+    "test_mapper.py",  # 100
+    "test_grad_pipeline.py",  # 84
+    "test_sharded_ablation.py",  # 72
+    "test_cli_errors.py",  # 67
+    "test_render.py",  # 57
+    "test_frontend.py",  # 56
+    "test_map_cmd.py",  # 56
+    "test_lie.py",  # 53
+    "test_matcher.py",  # 42
+    "test_track.py",  # 41
+    "test_pallas_map.py",  # 40
+    "test_covariance.py",  # 38
 )
+# Modules that compile the same programs (the tiny `slam_step`, `finish` and evaluation, ~45 s
+# of tracing and compilation each) run on one worker, one after the other, so they compile once.
+_SHARED_PROGRAMS = {
+    name: "slam_tiny" for name in ("test_slam.py", "test_resume.py", "test_run_cmd.py")
+}
 
 
 def pytest_collection_modifyitems(items):
     rank = {name: i for i, name in enumerate(_SLOW_MODULES)}
-    # A stable sort: the other modules keep their collection order.
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+    # A stable sort: the other modules keep their collection order; a shared group follows its
+    # first member.
+    group_rank = {}
+    for name, group in _SHARED_PROGRAMS.items():
+        group_rank[group] = min(group_rank.get(group, len(rank)), rank.get(name, len(rank)))
+    items.sort(
+        key=lambda item: group_rank.get(
+            _SHARED_PROGRAMS.get(item.path.name), rank.get(item.path.name, len(rank))
+        )
+    )
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """`--dist loadfile` with the modules of `_SHARED_PROGRAMS` as one unit, in collection order."""
+    if config.getoption("dist") != "loadfile":
+        return None
+    from xdist.scheduler import LoadScopeScheduling
+
+    class SharedPrograms(LoadScopeScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            path = nodeid.split("::", 1)[0]
+            return _SHARED_PROGRAMS.get(Path(path).name, path)
+
+    config.option.loadscopereorder = False  # keep the order of pytest_collection_modifyitems
+    return SharedPrograms(config, log)

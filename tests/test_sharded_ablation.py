@@ -60,7 +60,9 @@ print(json.dumps({"sharded_devices": sharded, "max_abs_diff": err, "batch_differ
 
 
 def test_two_device_sharded_equals_unsharded():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    # Keeps the suite's other XLA flags (conftest.py: optimisation level 0, ~1/3 less compile).
+    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
+    env = dict(os.environ, XLA_FLAGS=flags.strip())
     proc = subprocess.run(
         [sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=1200
     )
