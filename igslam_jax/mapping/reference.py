@@ -1,10 +1,9 @@
 """Pure-jnp block compositor (the `reference` backend; specs/mapping.md 2.5, 3.1, 4.3).
 
 Blocks (the renderer passes 8 x 8 pixel blocks, each with its K front-to-back candidates) are
-sorted by candidate count and composited in groups of GROUP_PIXELS pixels (`lax.map` over
-groups), one loop step per candidate slot k up to the last slot a block of the group fills,
-each step updating the (blocks, P) per-pixel state exactly as Inria's per-pixel loop does:
-alpha = min(0.99, o exp(power)); skip if power > 0 or alpha < 1/255; stop (without
+composited in groups of GROUP_PIXELS pixels (`lax.map` over groups), one `lax.scan` step per
+candidate slot k, each step updating the (blocks, P) per-pixel state exactly as Inria's per-pixel
+loop does: alpha = min(0.99, o exp(power)); skip if power > 0 or alpha < 1/255; stop (without
 compositing) once T (1 - alpha) < 1e-4. The scans carry per-pixel state only; the backward scan
 also emits two (K, blocks, P) arrays per group (GROUP_PIXELS x K floats each).
 
@@ -15,15 +14,11 @@ clamp gets its true derivative (zero where o exp(power) > 0.99, as gsplat; Inria
 straight through). `composite_autodiff` is the same forward without the custom rule:
 forward-mode capable, used to test the custom backward.
 
-Three layouts make this fast on XLA:CPU (measured at 320 x 240 / 50k Gaussians on the 2-core
+Two layouts make this fast on XLA:CPU (measured at 320 x 240 / 50k Gaussians on the 2-core
 machine: compositor forward+backward 530 -> 276 ms, experiments/bench_render.py):
 - software pipelining: step k gets slot k's alpha (backward: its masked Gaussian factor) in the
   carry and computes slot k+1's. A loop-carried value is materialised once; computed inside the
   step, XLA re-derived it inside every fusion reading it (each colour channel, each pixel sum).
-- small groups of blocks sorted by count, each looping only over the slots its fullest block
-  fills: on the 11k-Gaussian map of `igslam run` (160 x 120, K 256, mean 102 candidates per
-  block) render forward+backward 150-172 -> 72-83 ms; on the uniform benchmark scene (where
-  every block fills about the same slots) unchanged.
 - the backward scan emits, per (slot, pixel), the blending weight w and dL/draw * gauss; the
   per-candidate sums over the block's pixels then are two matmuls: against the block-local pixel
   moments (1, x, y, x², xy, y²) (dx = X - x with X the centre relative to the block corner, so
@@ -44,7 +39,7 @@ from igslam_jax.mapping.project import ALPHA_MIN
 
 ALPHA_MAX = 0.99
 T_MIN = 1e-4
-GROUP_PIXELS = 2048  # pixels per group (32 blocks); measured best of 512-8192 on the run map
+GROUP_PIXELS = 8192  # pixels composited together per scan; keeps the per-step state in cache
 
 
 def _alpha(f: jax.Array, gauss: jax.Array) -> jax.Array:
@@ -66,26 +61,6 @@ def _gauss(f: jax.Array, valid: jax.Array, px: jax.Array, py: jax.Array) -> jax.
     return jnp.where(used, gauss, 0.0)
 
 
-def _scan_prefix(step, init, xs, length):
-    """`lax.scan(step, init, xs)` over only the first `length` slots (None = all of them).
-
-    With a (traced) length the loop has a dynamic trip count and the stacked outputs are zero
-    beyond it, which is exact here: a slot no candidate of the group fills changes no state and
-    emits zeros. Reverse-mode autodiff needs the static scan (length None).
-    """
-    if length is None:
-        return lax.scan(step, init, xs)
-    _, ys = jax.eval_shape(step, init, jax.tree_util.tree_map(lambda a: a[0], xs))
-    out = jax.tree_util.tree_map(lambda y: jnp.zeros((xs[0].shape[0], *y.shape), y.dtype), ys)
-
-    def body(k, state):
-        c, o = state
-        c, y = step(c, jax.tree_util.tree_map(lambda a: a[k], xs))
-        return c, jax.tree_util.tree_map(lambda buf, v: buf.at[k].set(v), o, y)
-
-    return lax.fori_loop(0, length, body, (init, out))
-
-
 def _slots(feats: jax.Array, valid: jax.Array):
     """Slot-major scan inputs: slot k's (K, T, F) features, and slot k+1's features / validity."""
     f, v = jnp.moveaxis(feats, 1, 0), jnp.moveaxis(valid, 1, 0)
@@ -98,12 +73,7 @@ def _pixels(origins: jax.Array, local: jax.Array):
     return origins[:, None, 0] + local[None, :, 0], origins[:, None, 1] + local[None, :, 1]
 
 
-def _slots_used(valid: jax.Array) -> jax.Array:
-    """() int32 slots any block of the group fills (candidate masks are prefixes)."""
-    return jnp.max(jnp.sum(valid, 1, dtype=jnp.int32), initial=0)
-
-
-def _forward(feats, valid, origins, local, inside, length=None):
+def _forward(feats, valid, origins, local, inside):
     px, py = _pixels(origins, local)
     f, v, xs = _slots(feats, valid)
 
@@ -125,7 +95,7 @@ def _forward(feats, valid, origins, local, inside, length=None):
         jnp.zeros((4, *px.shape), px.dtype),
         _gauss(f[0], v[0], px, py),
     )
-    (trans, _, cols, _), touched = _scan_prefix(step, init, xs, length)
+    (trans, _, cols, _), touched = lax.scan(step, init, xs)
     return jnp.moveaxis(cols[:3], 0, -1), cols[3], 1.0 - trans, jnp.moveaxis(touched, 0, 1)
 
 
@@ -147,17 +117,12 @@ def composite_autodiff(feats, valid, origins, local, inside):
 
 @jax.custom_vjp
 def composite(feats, valid, origins, local, inside):
-    """`composite_autodiff` with the hand-written backward scan (same arguments and results).
-
-    Both scans stop after the last slot a block of the group fills (dynamic trip count).
-    """
-    return _forward(feats, valid, origins, local, inside, _slots_used(valid))
+    """`composite_autodiff` with the hand-written backward scan (same arguments and results)."""
+    return _forward(feats, valid, origins, local, inside)
 
 
 def _composite_fwd(feats, valid, origins, local, inside):
-    color, depth, alpha, touched = _forward(
-        feats, valid, origins, local, inside, _slots_used(valid)
-    )
+    color, depth, alpha, touched = _forward(feats, valid, origins, local, inside)
     return (color, depth, alpha, touched), (feats, valid, origins, local, color, depth, alpha)
 
 
@@ -187,7 +152,7 @@ def _composite_bwd(res, cts):
         return carry, (w, d_raw)
 
     init = (jnp.ones_like(px), jnp.ones(px.shape, bool), rest0, _gauss(f[0], v[0], px, py))
-    _, (w, d_raw) = _scan_prefix(step, init, xs, _slots_used(valid))  # (K, T, P) each
+    _, (w, d_raw) = lax.scan(step, init, xs)  # (K, T, P) each
     lx, ly = local[:, 0], local[:, 1]
     moments = jnp.stack([jnp.ones_like(lx), lx, ly, lx * lx, lx * ly, ly * ly], -1)  # (P, 6)
     m0, mx, my, mxx, mxy, myy = jnp.einsum("ktp,pm->mkt", d_raw, moments)  # (K, T) each
@@ -209,21 +174,15 @@ composite.defvjp(_composite_fwd, _composite_bwd)
 
 
 def composite_tiles(feats, valid, origins, local, inside, *, autodiff: bool = False):
-    """`composite` (or `composite_autodiff`) over groups of GROUP_PIXELS pixels; same shapes.
-
-    Blocks are grouped in decreasing order of candidate count, so that a group's scans (which
-    stop after its fullest block) skip the slots its blocks leave empty: in a typical map most
-    blocks fill well under K slots (the `igslam run` map: mean 102 of 256).
-    """
+    """`composite` (or `composite_autodiff`) over groups of GROUP_PIXELS pixels; same shapes."""
     fn = composite_autodiff if autodiff else composite
     n_t = feats.shape[0]
     group = max(1, min(GROUP_PIXELS // local.shape[0], n_t))
     n_g = -(-n_t // group)
     pad = n_g * group - n_t
-    order = jnp.argsort(-jnp.sum(valid, 1, dtype=jnp.int32), stable=True)
 
     def grouped(a):
-        a = jnp.pad(a[order], [(0, pad)] + [(0, 0)] * (a.ndim - 1))
+        a = jnp.pad(a, [(0, pad)] + [(0, 0)] * (a.ndim - 1))
         return a.reshape(n_g, group, *a.shape[1:])
 
     def one(x):
@@ -231,5 +190,4 @@ def composite_tiles(feats, valid, origins, local, inside, *, autodiff: bool = Fa
         return fn(f, v, o, local, i)
 
     outs = lax.map(one, tuple(grouped(a) for a in (feats, valid, origins, inside)))
-    back = jnp.argsort(order)
-    return tuple(o.reshape(n_g * group, *o.shape[2:])[:n_t][back] for o in outs)
+    return tuple(o.reshape(n_g * group, *o.shape[2:])[:n_t] for o in outs)
