@@ -12,7 +12,11 @@ the closed forms of specs/mapping.md 3.1 (it needs only the forward outputs C, D
 reverse mode costs about two forward passes instead of autodiff's residual stacks. The alpha
 clamp gets its true derivative (zero where o exp(power) > 0.99, as gsplat; Inria passes it
 straight through). `composite_autodiff` is the same forward without the custom rule:
-forward-mode capable, used to test the custom backward.
+forward-mode capable, used to test the custom backward. Both scans must stay reverse-
+differentiable (static trip counts): the decay gradient of experiments/grad_through_pipeline.py
+differentiates through mapping steps, i.e. through this backward. (Tried and reverted for that
+reason: blocks sorted by candidate count, each group's loops stopping after its fullest block's
+last slot; 1.1-1.4x faster forward+backward on the `igslam run` map.)
 
 Two layouts make this fast on XLA:CPU (measured at 320 x 240 / 50k Gaussians on the 2-core
 machine: compositor forward+backward 530 -> 276 ms, experiments/bench_render.py):
