@@ -82,7 +82,7 @@ def x64():
 # workers do not end with one of them running a long module alone (xdist's default order, by
 # number of tests per module, put the end-to-end modules last and left a tail of minutes).
 _SLOW_MODULES = (
-    "test_slam.py",  # with test_resume.py and test_run_cmd.py: ~280 s when compiled separately
+    "slam_tiny",  # test_slam.py + test_resume.py + test_run_cmd.py: ~280 s compiled separately
     "test_ba.py",  # 108
     "test_mapper.py",  # 100
     "test_grad_pipeline.py",  # 84
@@ -104,18 +104,15 @@ _SHARED_PROGRAMS = {
 }
 
 
+def _unit(path: str) -> str:
+    """The scheduling unit of a test file: its `_SHARED_PROGRAMS` group, else the file itself."""
+    return _SHARED_PROGRAMS.get(Path(path).name, path)
+
+
 def pytest_collection_modifyitems(items):
     rank = {name: i for i, name in enumerate(_SLOW_MODULES)}
-    # A stable sort: the other modules keep their collection order; a shared group follows its
-    # first member.
-    group_rank = {}
-    for name, group in _SHARED_PROGRAMS.items():
-        group_rank[group] = min(group_rank.get(group, len(rank)), rank.get(name, len(rank)))
-    items.sort(
-        key=lambda item: group_rank.get(
-            _SHARED_PROGRAMS.get(item.path.name), rank.get(item.path.name, len(rank))
-        )
-    )
+    # A stable sort: the other modules keep their collection order.
+    items.sort(key=lambda item: rank.get(_unit(item.path.name), len(rank)))
 
 
 @pytest.hookimpl(optionalhook=True)
@@ -127,8 +124,7 @@ def pytest_xdist_make_scheduler(config, log):
 
     class SharedPrograms(LoadScopeScheduling):
         def _split_scope(self, nodeid: str) -> str:
-            path = nodeid.split("::", 1)[0]
-            return _SHARED_PROGRAMS.get(Path(path).name, path)
+            return _unit(nodeid.split("::", 1)[0])
 
     config.option.loadscopereorder = False  # keep the order of pytest_collection_modifyitems
     return SharedPrograms(config, log)
