@@ -1,11 +1,14 @@
 """Pure-jnp block compositor (the `reference` backend; specs/mapping.md 2.5, 3.1, 4.3).
 
 Blocks (the renderer passes 8 x 8 pixel blocks, each with its K front-to-back candidates) are
-composited in groups of GROUP_PIXELS pixels (`lax.map` over groups), one `lax.scan` step per
-candidate slot k, each step updating the (blocks, P) per-pixel state exactly as Inria's per-pixel
-loop does: alpha = min(0.99, o exp(power)); skip if power > 0 or alpha < 1/255; stop (without
-compositing) once T (1 - alpha) < 1e-4. The scans carry per-pixel state only; the backward scan
-also emits two (K, blocks, P) arrays per group (GROUP_PIXELS x K floats each).
+composited in equal groups of at most GROUP_PIXELS pixels (`lax.map` over groups, padded as
+little as that many groups allow: 160 x 120 has 300 blocks, 3 groups of 100 rather than 128 +
+128 + 44 padded to 128, which made forward+backward 1.4x slower on the `igslam run` map), one
+`lax.scan` step per candidate slot k, each step updating the (blocks, P) per-pixel state
+exactly as Inria's per-pixel loop does: alpha = min(0.99, o exp(power)); skip if power > 0 or
+alpha < 1/255; stop (without compositing) once T (1 - alpha) < 1e-4. The scans carry
+per-pixel state only; the backward scan also emits two (K, blocks, P) arrays per group (up to
+GROUP_PIXELS x K floats each).
 
 Gradients: `composite` has a `custom_vjp` whose backward is a second front-to-back scan using
 the closed forms of specs/mapping.md 3.1 (it needs only the forward outputs C, D, T_final), so
@@ -178,11 +181,11 @@ composite.defvjp(_composite_fwd, _composite_bwd)
 
 
 def composite_tiles(feats, valid, origins, local, inside, *, autodiff: bool = False):
-    """`composite` (or `composite_autodiff`) over groups of GROUP_PIXELS pixels; same shapes."""
+    """`composite` (or `composite_autodiff`) over equal groups of <= GROUP_PIXELS pixels; same shapes."""
     fn = composite_autodiff if autodiff else composite
     n_t = feats.shape[0]
-    group = max(1, min(GROUP_PIXELS // local.shape[0], n_t))
-    n_g = -(-n_t // group)
+    n_g = -(-n_t // max(1, GROUP_PIXELS // local.shape[0]))
+    group = -(-n_t // n_g)  # balanced groups: the least padding for n_g groups
     pad = n_g * group - n_t
 
     def grouped(a):

@@ -13,6 +13,7 @@ from bruteforce import block_counts, listed
 from bruteforce import render as bruteforce_render
 from jax.test_util import check_grads
 
+from igslam_jax.mapping import reference
 from igslam_jax.mapping.gaussians import GaussianBuffer
 from igslam_jax.mapping.render import render
 
@@ -183,6 +184,32 @@ def test_vmap_over_views_equals_single_views():
         single = render(buf, vms[i], intr[i], width=W, height=H, k_tile=K)
         for name in ("colors", "depths", "alphas", "touched", "radii", "means2d"):
             np.testing.assert_allclose(getattr(outs, name)[i], getattr(single, name), atol=1e-5)
+
+
+def test_groups_of_blocks_match_bruteforce(monkeypatch):
+    """48 blocks in groups of at most 7 (7 groups of 7, one padded block): the oracle's image and
+    touch counts, and the single-group gradient (the default groups hold every block here)."""
+    fields = _scene(300, seed=11)
+    buf = _buffer(fields)
+
+    def grad(b):  # a new function per call: traced afresh (the groups are static)
+        def loss(b):
+            out = render.__wrapped__(b, jnp.eye(4), jnp.asarray(INTR), width=W, height=H, k_tile=K)
+            return jnp.sum(out.colors**2) + 0.1 * jnp.sum(out.depths) + jnp.sum(out.alphas), out
+
+        return jax.jit(jax.grad(loss, has_aux=True, allow_int=True))(b)
+
+    g_one, _ = grad(buf)
+    monkeypatch.setattr(reference, "GROUP_PIXELS", 7 * 64)
+    g_many, out = grad(buf)
+    color, depth, alpha, touched, _ = _oracle(fields)
+    np.testing.assert_allclose(out.colors, color, atol=1e-5)
+    np.testing.assert_allclose(out.depths, depth, atol=1e-5 * depth.max())
+    np.testing.assert_allclose(out.alphas, alpha, atol=1e-5)
+    np.testing.assert_array_equal(out.touched[:300], touched)
+    for k in FIELDS:
+        a, b = getattr(g_many, k), getattr(g_one, k)
+        np.testing.assert_allclose(a, b, atol=1e-5 * float(jnp.abs(b).max()), err_msg=k)
 
 
 def _smooth_scene():
