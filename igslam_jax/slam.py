@@ -16,9 +16,10 @@ of every keyframe. (The official code refreshes depth and variance only for wind
 here every keyframe is refreshed, the simpler and fresher choice.) Gaussians are not moved when
 BA changes poses, as in the official code.
 
-`finish(state, dataset)` runs the final global BA, maps the keyframes still unmapped, fills the
-trajectory of the non-keyframes (it reads their images again from `dataset`) and post-processes
-the map on all keyframes. `evaluate(result, dataset)` scores it (ATE, PSNR/SSIM/LPIPS/depth L1 on
+`finish(state, dataset)` runs the final global BA, maps the keyframes still unmapped (both with
+the run's compiled step, fed inputs without a frame: `FrameInput.mode`), fills the trajectory of
+the non-keyframes (it reads their images again from `dataset`) and post-processes the map on all
+keyframes. `evaluate(result, dataset)` scores it (ATE, PSNR/SSIM/LPIPS/depth L1 on
 every 5th non-keyframe frame).
 
 Gradients: every output of `slam_step` is a differentiable function of `state.hyper` and of the
@@ -46,6 +47,8 @@ from igslam_jax.tracking import filler
 from igslam_jax.tracking import track as tracking
 from igslam_jax.tracking.state import KeyframeBuffer, TrackerState
 
+TRACK, FINAL_BA, MAP_ONLY = 0, 1, 2  # `FrameInput.mode`
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
@@ -55,10 +58,14 @@ class FrameInput:
     Shapes:
         image: (H, W, 3) float32 RGB in [0, 1] at the working resolution.
         tstamp: () float32 seconds since the first frame.
+        mode: () int32 TRACK (a frame to track, the default); FINAL_BA or MAP_ONLY: no frame
+            (`finish` runs its final global BA and its last mapping cycles through the same
+            compiled step: no program of its own to compile).
     """
 
     image: jax.Array
     tstamp: jax.Array
+    mode: jax.Array = dataclasses.field(default_factory=lambda: jnp.int32(TRACK))
 
 
 @jax.tree_util.register_dataclass
@@ -163,9 +170,12 @@ def slam_step(state: SlamState, frame: FrameInput) -> tuple[SlamState, dict[str,
     """
     cfg = state.cfg
     tracker, tout = tracking.track_step(
-        state.tracker, frame.image, frame.tstamp, state.params, state.hyper, cfg=cfg
-    )
-    ready = tracker.initialized & (state.next_map <= tracker.kf.count - 2)
+        state.tracker, frame.image, frame.tstamp, state.params, state.hyper, cfg=cfg,
+        no_frame=frame.mode != TRACK, final_ba=frame.mode == FINAL_BA,
+    )  # fmt: skip
+    # the newest keyframe is settled only once no frame follows (MAP_ONLY, at the end)
+    newest = tracker.kf.count - jnp.where(frame.mode == MAP_ONLY, 1, 2)
+    ready = tracker.initialized & (state.next_map <= newest) & (frame.mode != FINAL_BA)
     mapper = jax.lax.cond(
         ready,
         lambda m: _map_one(m, tracker.kf, state.next_map, state.hyper, cfg),
@@ -196,16 +206,19 @@ def make_step():
 
 
 @functools.lru_cache(maxsize=4)
-def _finish_programs(cfg: SlamConfig):
-    ba = jax.jit(lambda t, p, h: tracking.finish(t, p, h, cfg=cfg))
-    cycle = jax.jit(lambda m, kf, s, h: _map_one(m, kf, s, h, cfg), donate_argnums=0)
-    post = jax.jit(
+def _postprocess_program(cfg: SlamConfig):
+    return jax.jit(
         lambda m, kf, h: postprocess(
             m, mapper_inputs(kf, kf.count), h, cfg=cfg.mapping, iters=cfg.mapping.post_process_iters
         ),
         donate_argnums=0,
     )
-    return ba, cycle, post
+
+
+def _no_frame(cfg: SlamConfig, mode: int) -> FrameInput:
+    """A FINAL_BA / MAP_ONLY input with the shapes and dtypes of `frame_input`'s."""
+    image = jnp.zeros((cfg.camera.H_out, cfg.camera.W_out, 3), jnp.float32)
+    return FrameInput(image=image, tstamp=jnp.float32(0.0), mode=jnp.int32(mode))
 
 
 @dataclasses.dataclass
@@ -240,7 +253,7 @@ def finish(state: SlamState, dataset, *, post_processing: bool | None = None) ->
         post_processing: override `cfg.mapping.post_processing`.
     """
     cfg = state.cfg
-    ba, cycle, post = _finish_programs(cfg)
+    step = make_step()  # the run's compiled step (same function and shapes: no new program)
     seconds, clock = {}, [time.perf_counter()]
 
     def lap(name: str, value: Any) -> Any:
@@ -250,14 +263,14 @@ def finish(state: SlamState, dataset, *, post_processing: bool | None = None) ->
         clock[0] = now
         return value
 
-    tracker = lap("global_ba", ba(state.tracker, state.params, state.hyper))
-    mapper, next_map = state.mapper, int(state.next_map)
-    count = int(tracker.kf.count)
-    if bool(tracker.initialized):
-        for slot in range(next_map, count):
-            mapper = cycle(mapper, tracker.kf, jnp.int32(slot), state.hyper)
-        next_map = max(next_map, count)
-    mapper = lap("map_remaining", mapper)
+    state = jax.tree_util.tree_map(jnp.copy, state)  # the step donates; the caller keeps its own
+    state, _ = step(state, _no_frame(cfg, FINAL_BA))
+    lap("global_ba", state.tracker)
+    count = int(state.tracker.kf.count)
+    if bool(state.tracker.initialized):
+        while int(state.next_map) < count:  # one cycle per step, the newest keyframe included
+            state, _ = step(state, _no_frame(cfg, MAP_ONLY))
+    tracker, mapper = state.tracker, lap("map_remaining", state.mapper)
     poses = lap(
         "filler", filler.fill_trajectory(tracker, dataset, state.params, state.hyper, cfg=cfg)
     )
@@ -265,8 +278,9 @@ def finish(state: SlamState, dataset, *, post_processing: bool | None = None) ->
     no_post = None
     if do_post and count > 0:
         no_post = jax.tree_util.tree_map(jnp.copy, mapper)
+        post = _postprocess_program(cfg)
         mapper = lap("post_processing", post(mapper, tracker.kf, state.hyper))
-    state = dataclasses.replace(state, tracker=tracker, mapper=mapper, next_map=jnp.int32(next_map))
+    state = dataclasses.replace(state, mapper=mapper)
     kf_frames = onp.asarray(jax.device_get(tracker.kf.frame[:count]))
     c2w = onp.asarray(lie.c2w_matrix_from_pose(jnp.asarray(poses)), onp.float64)
     metrics = {k: v.item() for k, v in jax.device_get(tracker.metrics).items()}

@@ -1,7 +1,8 @@
 """`slam_step` over a 100-frame tiny synthetic run: one compilation while keyframes are added
 and removed and mapping cycles insert Gaussians, and the mapper only ever maps
-keyframe slots that tracking no longer moves (at most count - 2); `finish` and `evaluate`
-give finite metrics with an ATE cross-checked against a direct alignment (evo)."""
+keyframe slots that tracking no longer moves (at most count - 2); `finish` (its final global BA
+and last cycles through the same compiled step) and `evaluate` give finite metrics with an ATE
+cross-checked against a direct alignment (evo)."""
 
 from __future__ import annotations
 
@@ -51,14 +52,26 @@ def test_mapper_takes_only_settled_keyframes(run):
     assert mapped_slots == list(range(len(mapped_slots)))  # in order, one per cycle
 
 
-def test_finish_and_evaluate(run):
+def test_finish_and_evaluate(run, monkeypatch):
     from evo.core.geometry import umeyama_alignment
 
     cfg, ds, _, state, _ = run
+    before = jax.device_get(state.tracker.metrics)
+    traced = []
+    track_step = slam.tracking.track_step
+    monkeypatch.setattr(
+        slam.tracking, "track_step", lambda *a, **k: traced.append(1) or track_step(*a, **k)
+    )
     res = slam.finish(state, ds)
+    assert not traced  # final global BA and last cycles ran in the run's compiled step
     assert res.c2w.shape == (100, 4, 4) and onp.all(onp.isfinite(res.c2w))
     assert res.mapper_no_post is not None
     assert int(res.state.next_map) == len(res.kf_frames)  # every keyframe mapped at the end
+    after = res.metrics
+    assert after["global_ba_runs"] == int(before["global_ba_runs"]) + 1  # the final global BA
+    for k in ("frames", "keyframes_added", "skipped", "duplicate"):  # no frame was counted
+        assert after[k] == int(before[k]), k
+    assert int(state.next_map) < len(res.kf_frames)  # the caller's state is left as it was
     ev = slam.evaluate(res, ds)
     assert ev["num_eval_frames"] > 0 and onp.isfinite(ev["psnr"]) and onp.isfinite(ev["ssim"])
     assert set(ev["eval_frames"]).isdisjoint(set(res.kf_frames.tolist()))

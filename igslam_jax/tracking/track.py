@@ -117,6 +117,8 @@ def track_step(
     hyper: Hyper,
     *,
     cfg: SlamConfig,
+    no_frame: jax.Array | bool = False,
+    final_ba: jax.Array | bool = False,
 ) -> tuple[TrackerState, dict[str, jax.Array]]:
     """Track one frame.
 
@@ -127,6 +129,10 @@ def track_step(
         params: droid parameters (None for the matcher).
         hyper: traced knobs (`motion_thresh`, `keyframe_thresh`, `ba_lm/ep`, `global_lm/ep`).
         cfg: static config.
+        no_frame: () bool; there is no frame: the image is ignored and nothing is inserted or
+            counted (`slam.finish` runs its last steps in the per-frame program this way).
+        final_ba: () bool; run global BA now when initialised (with `no_frame`: the final global
+            BA of `finish`, through the same call site as the periodic one).
 
     Returns:
         new state and per-frame outputs: `pose` (7,) world→camera of the newest keyframe,
@@ -135,9 +141,10 @@ def track_step(
     tc = cfg.tracking
     kind = tc.update_operator
     kf_max = tc.kf_max
+    no_frame, final_ba = jnp.asarray(no_frame, bool), jnp.asarray(final_ba, bool)
     finite = jnp.all(jnp.isfinite(image))
     image = jnp.clip(jnp.nan_to_num(image, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
-    image_ok = finite & (jnp.std(image) > BLANK_STD)
+    image_ok = finite & (jnp.std(image) > BLANK_STD) & ~no_frame
     duplicate = (state.frames > 0) & (jnp.max(jnp.abs(image - state.last_image)) < DUPLICATE_TOL)
     feats = operator.encode(kind, params, image)
 
@@ -148,7 +155,7 @@ def track_step(
     first = (count == 0) & image_ok
     want = first | ((count > 0) & dec.is_keyframe)
     room = count < kf_max
-    insert = want & room
+    insert = want & room & ~no_frame
 
     def add_keyframe(st: TrackerState) -> tuple[TrackerState, jax.Array]:
         kf = frontend.insert_keyframe(st.kf, feats, to_uint8(image), tstamp, st.frames)
@@ -175,31 +182,37 @@ def track_step(
         s = frontend.global_ba(s, params, hyper, cfg=cfg)
         return dataclasses.replace(s, last_global=s.kf.count)
 
-    due = (
-        state.initialized
-        & (state.kf.count > tc.frontend_window)
+    periodic = (
+        (state.kf.count > tc.frontend_window)
         & (state.kf.count - state.last_global >= tc.global_every)
         & insert
         & ~lost
     )
+    due = state.initialized & (periodic | final_ba)
     state = jax.lax.cond(due, run_global, lambda s: s, state)
 
+    skipped = dec.skipped & ~first & ~no_frame
     metrics = _bump(
         state.metrics,
-        frames=jnp.ones((), bool),
+        frames=~no_frame,
         keyframes_added=insert & ~lost,
-        skipped=dec.skipped & ~first,
-        duplicate=duplicate,
+        skipped=skipped,
+        duplicate=duplicate & ~no_frame,
         tracking_lost=lost,
-        kf_overflow=want & ~room,
+        kf_overflow=want & ~room & ~no_frame,
     )
-    metrics["flow"] = dec.flow
-    metrics["confidence"] = dec.confidence
-    state = dataclasses.replace(state, metrics=metrics, frames=state.frames + 1, last_image=image)
+    metrics["flow"] = jnp.where(no_frame, metrics["flow"], dec.flow)
+    metrics["confidence"] = jnp.where(no_frame, metrics["confidence"], dec.confidence)
+    state = dataclasses.replace(
+        state,
+        metrics=metrics,
+        frames=state.frames + (~no_frame).astype(jnp.int32),
+        last_image=jnp.where(no_frame, state.last_image, image),
+    )
     out = dict(
         pose=state.kf.poses[jnp.maximum(state.kf.count - 1, 0)],
         is_keyframe=insert & ~lost,
-        skipped=dec.skipped & ~first,
+        skipped=skipped,
         lost=lost,
         num_keyframes=state.kf.count,
         flow=dec.flow,
