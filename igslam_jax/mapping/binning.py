@@ -74,6 +74,28 @@ def tile_rects(
     return jnp.where(radii[:, None] > 0, rect, 0).astype(jnp.int32)
 
 
+def stable_argsort(x: jax.Array) -> jax.Array:
+    """`jnp.argsort(x, stable=True)` of a (G,) float32 vector from single-operand int32 sorts.
+
+    XLA:CPU sorts one int32 operand several times faster than a key with an index (16384
+    depths: 2.4 vs 6.1 ms): the floats become order-preserving int32 (-0.0 as +0.0, NaN last),
+    their sort and `searchsorted` give each element the number of smaller keys, and sorting
+    rank * G + index orders equal keys by index. Returns (G,) int32.
+    """
+    g = x.shape[0]
+    if g * g >= 2**32:
+        return jnp.argsort(x, stable=True).astype(jnp.int32)
+    x = jnp.where(jnp.isnan(x), jnp.nan, jnp.where(x == 0, 0.0, x)).astype(jnp.float32)
+    bits = lax.bitcast_convert_type(x, jnp.int32)
+    key = bits ^ ((bits >> 31) & 0x7FFFFFFF)  # sign-magnitude -> two's complement order
+    rank = jnp.searchsorted(jnp.sort(key), key, side="left").astype(jnp.int32)
+    idx = jnp.arange(g, dtype=jnp.int32)
+    if g * g < 2**31:
+        return jnp.sort(rank * g + idx) % g
+    packed = rank.astype(jnp.uint32) * jnp.uint32(g) + idx.astype(jnp.uint32)
+    return (jnp.sort(packed) % jnp.uint32(g)).astype(jnp.int32)
+
+
 def _sorted_pairs(rect, depths, *, n_cols: int, n_rows: int, max_pairs: int):
     """Pairs (cell, Gaussian) for every cell of every rectangle, sorted by cell then depth.
 
@@ -103,7 +125,7 @@ def _sorted_pairs(rect, depths, *, n_cols: int, n_rows: int, max_pairs: int):
 
     # Emit pairs in depth order: slot order[i] is the i-th nearest.
     key_depth = jnp.where(n_pairs_g > 0, lax.stop_gradient(depths), jnp.inf)
-    order = jnp.argsort(key_depth).astype(jnp.int32)  # (G,) rank -> slot
+    order = stable_argsort(key_depth)  # (G,) rank -> slot
     n_sorted = n_pairs_g[order]
     start = jnp.cumsum(n_sorted) - n_sorted  # (G,) first pair of each rank
     total = start[-1] + n_sorted[-1]
