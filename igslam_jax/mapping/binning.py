@@ -80,12 +80,13 @@ def stable_argsort(x: jax.Array) -> jax.Array:
     XLA:CPU sorts one int32 operand several times faster than a key with an index (16384
     depths: 2.4 vs 6.1 ms): the floats become order-preserving int32 (-0.0 as +0.0, NaN last),
     their sort and `searchsorted` give each element the number of smaller keys, and sorting
-    rank * G + index orders equal keys by index. Returns (G,) int32.
+    rank * G + index orders equal keys by index. Other dtypes (float64 renders) and G >= 65536
+    use `jnp.argsort`. Returns (G,) int32.
     """
     g = x.shape[0]
-    if g * g >= 2**32:
+    if x.dtype != jnp.float32 or g * g >= 2**32:
         return jnp.argsort(x, stable=True).astype(jnp.int32)
-    x = jnp.where(jnp.isnan(x), jnp.nan, jnp.where(x == 0, 0.0, x)).astype(jnp.float32)
+    x = jnp.where(jnp.isnan(x), jnp.nan, jnp.where(x == 0, 0.0, x))
     bits = lax.bitcast_convert_type(x, jnp.int32)
     key = bits ^ ((bits >> 31) & 0x7FFFFFFF)  # sign-magnitude -> two's complement order
     rank = jnp.searchsorted(jnp.sort(key), key, side="left").astype(jnp.int32)

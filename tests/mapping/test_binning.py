@@ -25,3 +25,8 @@ def test_stable_argsort_matches_argsort(g):
     np.testing.assert_array_equal(
         np.asarray(jax.jit(stable_argsort)(x)), np.argsort(x, kind="stable")
     )
+
+
+def test_stable_argsort_float64_keeps_full_precision(x64):
+    x = jnp.asarray([1.0 + 1e-12, 1.0, 1.0 + 2e-12, 1.0])  # equal once rounded to float32
+    np.testing.assert_array_equal(np.asarray(stable_argsort(x)), [1, 3, 0, 2])
