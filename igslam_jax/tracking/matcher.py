@@ -39,7 +39,13 @@ from igslam_jax.tracking.matcher_features import (
     to_level,
 )
 
-__all__ = ["MatcherFeatures", "matcher_damping", "matcher_features", "matcher_update"]
+__all__ = [
+    "MatcherFeatures",
+    "matcher_damping",
+    "matcher_features",
+    "matcher_update",
+    "matcher_update_edges",
+]
 
 SEARCH_TEMPERATURE = 0.05  # softmax temperature of the NCC soft-argmax
 SEARCH_MARGIN = 0.02  # NCC gain needed to prefer the search-seeded LK over LK from coords1
@@ -48,6 +54,7 @@ NCC_FLOOR = 0.5  # zero-mean NCC at or below which the photometric confidence is
 FB_SCALE = 1.0  # forward–backward error (full-res px) of confidence 1/e
 ETA_MIN, ETA_MAX = 1e-3, 1e-2  # damping range (DROID's η = 0.01·softplus(·) is of this size)
 _EPS = 1e-9
+EDGE_CHUNK = 8  # edges matched together by `matcher_update_edges`; all-invalid chunks are skipped
 
 
 def _search(feat_i: MatcherFeatures, feat_j: MatcherFeatures, coords: jax.Array) -> jax.Array:
@@ -231,6 +238,59 @@ def matcher_update(
     delta = jnp.where(keep, target - safe, 0.0)
     weight = jnp.where(keep, jnp.repeat(conf.reshape(e, h, w, 1), 2, -1), 0.0)
     return delta, weight
+
+
+def matcher_update_edges(
+    feats: MatcherFeatures,
+    ii: jax.Array,
+    jj: jax.Array,
+    coords1: jax.Array,
+    valid: jax.Array,
+    *,
+    chunk: int = EDGE_CHUNK,
+    **kwargs,
+) -> tuple[jax.Array, jax.Array]:
+    """`matcher_update` of the edges (ii → jj) of a fixed-capacity list, skipping empty slots.
+
+    The valid edges are moved to the front (stable order) and matched in chunks of `chunk`; a
+    chunk with no valid edge is not computed (`lax.cond`). Global BA's graph fills a fraction of
+    its slots (62 of 288 at the end of the synthetic run), so it costs what its valid edges cost.
+    Each edge gets what one `matcher_update` over the whole list gives it (edges are
+    independent).
+
+    Args:
+        feats: `MatcherFeatures` of N frame slots (leading axis N).
+        ii, jj: (E,) int32 source / target slots in [0, N).
+        coords1: (E, h, w, 2) current reprojection of the grid of ii into jj (grid px).
+        valid: (E,) bool.
+        chunk: static edges per chunk.
+        kwargs: static options of `matcher_update`.
+
+    Returns:
+        delta, weight (E, h, w, 2) as `matcher_update`.
+    """
+    e = ii.shape[0]
+    c = max(1, min(chunk, e))
+    pad = -e % c
+    order = jnp.argsort(~valid, stable=True)  # valid edges first
+    ii, jj, coords1, valid = (
+        jnp.pad(x[order], [(0, pad)] + [(0, 0)] * (x.ndim - 1)) for x in (ii, jj, coords1, valid)
+    )
+
+    def one(args):
+        i, j, xy, v = args
+        take = lambda k: jax.tree_util.tree_map(lambda x: x[k], feats)  # noqa: E731
+        zeros = jnp.zeros_like(xy)
+        return jax.lax.cond(
+            jnp.any(v),
+            lambda: matcher_update(take(i), take(j), xy, v, **kwargs),
+            lambda: (zeros, zeros),
+        )
+
+    split = lambda x: x.reshape(-1, c, *x.shape[1:])  # noqa: E731
+    delta, weight = jax.lax.map(one, tuple(split(x) for x in (ii, jj, coords1, valid)))
+    inverse = jnp.argsort(order)
+    return tuple(x.reshape(-1, *x.shape[2:])[:e][inverse] for x in (delta, weight))
 
 
 def matcher_damping(weight: jax.Array) -> jax.Array:

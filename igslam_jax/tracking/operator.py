@@ -158,19 +158,18 @@ def update(
     n = feats.net.shape[0]
     ii = jnp.where(valid, ii, 0)
     jj = jnp.where(valid, jj, 0)
-    fi, fj = _take(feats.fmap, ii), _take(feats.fmap, jj)
     coords1 = jnp.where(valid[:, None, None, None], coords1, 0.0)
     if kind == "droid":
         h, w = coords1.shape[1:3]
-        pyr = corr.corr_pyramid(fi, fj)
+        pyr = corr.corr_pyramid(_take(feats.fmap, ii), _take(feats.fmap, jj))
         cr = corr.corr_lookup(pyr, coords1)
         motion = network.motion_features(pixel_grid(h, w, coords1.dtype), coords1, target)
         new_net, delta, weight, eta, upmask = network.apply_update(
             params, net, feats.inp[ii], cr, motion, ii, valid, n
         )
         return UpdateOutput(new_net, delta, weight, eta, upmask)
-    delta, weight = matcher.matcher_update(
-        fi, fj, coords1, valid, forward_backward=forward_backward
+    delta, weight = matcher.matcher_update_edges(
+        feats.fmap, ii, jj, coords1, valid, forward_backward=forward_backward
     )
     if robust_k > 0:
         weight = weight * robust_weight(delta, weight, robust_k)

@@ -17,6 +17,7 @@ from igslam_jax.tracking.matcher import (
     matcher_damping,
     matcher_features,
     matcher_update,
+    matcher_update_edges,
 )
 from igslam_jax.tracking.matcher_features import sample_windows
 
@@ -210,3 +211,33 @@ def test_correlation_search_option(shifted):
     with pytest.raises(ValueError, match="search_levels"):
         no_desc = _batch(_features(jnp.asarray(im_i)))
         matcher_update(no_desc, no_desc, jnp.asarray(grid[None]), jnp.ones(1, bool), search=True)
+
+
+def test_edge_list_chunks_skip_empty_slots(frames, monkeypatch):
+    """The chunked edge list (valid edges moved first, empty chunks skipped) gives each edge what
+    one `matcher_update` over the whole list gives it, in the list's order."""
+    feat = _batch(*[_features(jnp.asarray(f.image)) for f in frames])  # N = 2 frame slots
+    h, w = (s // GRID for s in feat.gray[0].shape[1:])
+    grid = jnp.asarray(_grid(h, w))
+    rng = onp.random.default_rng(0)
+    e = 11  # not a multiple of the chunk: padded
+    ii = jnp.asarray(rng.integers(0, 2, e), jnp.int32)
+    jj = 1 - ii
+    coords = grid[None] + jnp.asarray(rng.normal(0, 0.5, (e, h, w, 2)), jnp.float32)
+    valid = jnp.asarray([0, 1, 0, 0, 1, 1, 0, 0, 0, 1, 0], bool)  # scattered
+    take = lambda k: jax.tree.map(lambda x: x[k], feat)  # noqa: E731
+    want = _update(take(ii), take(jj), coords, valid)
+    calls = []
+    real = matcher_update
+
+    def counted(*a, **k):
+        calls.append(a[3].shape[0])
+        return real(*a, **k)
+
+    monkeypatch.setattr("igslam_jax.tracking.matcher.matcher_update", counted)
+    got = jax.jit(lambda *a: matcher_update_edges(*a, chunk=3))(feat, ii, jj, coords, valid)
+    assert calls == [3]  # traced once, on chunks of 3 edges
+    for g, wnt in zip(got, want, strict=True):
+        onp.testing.assert_allclose(g, wnt, rtol=1e-5, atol=1e-5)
+    assert float(jnp.max(jnp.abs(got[1][~valid]))) == 0.0
+    assert float(jnp.min(jnp.max(got[1][valid], axis=(1, 2, 3)))) > 0.0
