@@ -10,7 +10,7 @@ after t; k0 when t is past the last keyframe):
 
 Frames are processed in chunks of `CHUNK` (vmapped, one compiled program for every chunk; the
 last chunk is padded). Keyframes keep their buffer pose. Host side: `fill_trajectory` reads the
-frames again from the dataset.
+non-keyframes again from the dataset.
 """
 
 from __future__ import annotations
@@ -95,10 +95,7 @@ def fill_frame(
 
     (poses, _, _), _ = jax.lax.scan(body, (poses, net, target), None, length=tc.filler_iters)
     pose = poses[2]
-    pose = jnp.where(jnp.all(jnp.isfinite(pose)), pose, pose0)
-    is_kf = kf.valid & (kf.frame == t)
-    slot = jnp.argmax(is_kf)
-    return jnp.where(jnp.any(is_kf), kf.poses[slot], pose)
+    return jnp.where(jnp.all(jnp.isfinite(pose)), pose, pose0)
 
 
 @functools.partial(jax.jit, static_argnames="cfg")
@@ -133,16 +130,22 @@ def fill_chunk(
 
 
 def fill_trajectory(state, dataset, params: Any, hyper: Hyper, *, cfg: SlamConfig) -> onp.ndarray:
-    """World→camera poses (N, 7) of every frame of `dataset` (host loop over chunks)."""
+    """World→camera poses (N, 7) of every frame of `dataset` (host loop over chunks).
+
+    Keyframes take their buffer pose; only the other frames are read again and filled.
+    """
     n = len(dataset)
     out = onp.zeros((n, 7), onp.float32)
+    valid, kf_frame, kf_poses = jax.device_get((state.kf.valid, state.kf.frame, state.kf.poses))
+    out[kf_frame[valid]] = kf_poses[valid]
+    todo = sorted(set(range(n)) - set(kf_frame[valid].tolist()))
     H, W = cfg.camera.H_out, cfg.camera.W_out
-    for start in range(0, n, CHUNK):
-        idx = list(range(start, min(start + CHUNK, n)))
+    for start in range(0, len(todo), CHUNK):
+        idx = todo[start : start + CHUNK]
         images = onp.zeros((CHUNK, H, W, 3), onp.float32)
         for k, i in enumerate(idx):
             images[k] = dataset[i].image
         frames = onp.asarray(idx + [idx[-1]] * (CHUNK - len(idx)), onp.int32)
-        poses = fill_chunk(state.kf, images, frames, params, hyper, cfg=cfg)
-        out[start : start + len(idx)] = onp.asarray(poses)[: len(idx)]
+        poses = onp.asarray(fill_chunk(state.kf, images, frames, params, hyper, cfg=cfg))
+        out[idx] = poses[: len(idx)]
     return out

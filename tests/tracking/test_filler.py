@@ -1,7 +1,10 @@
-"""Trajectory filler: keyframe bracketing against numpy `searchsorted`, and the pose of a
-non-keyframe refined from two ground-truth keyframes of the synthetic scene."""
+"""Trajectory filler: keyframe bracketing against numpy `searchsorted`, the pose of a
+non-keyframe refined from two ground-truth keyframes of the synthetic scene, and the whole
+trajectory (keyframes kept, only the other frames re-read)."""
 
 from __future__ import annotations
+
+import types
 
 import jax.numpy as jnp
 import numpy as onp
@@ -68,6 +71,21 @@ def test_fill_frame_refines_interpolated_pose():
     # Measured: 9.1 cm interpolation error -> 4.4 cm. BA on ground-truth targets from the same
     # start reaches 1e-6 m, so the remainder is the matcher's outliers (p90 0.27 grid px).
     assert err < 0.6 * err0 and err < 0.06, (err, err0)
-    # a keyframe's own frame returns its buffer pose exactly
-    same = filler.fill_frame(kf, feats[1], jnp.asarray(b), None, hyper, cfg=cfg)
-    onp.testing.assert_array_equal(same, kf.poses[1])
+
+    # the whole trajectory: keyframes keep their buffer pose exactly, only the other frames are
+    # read again, and each gets fill_frame's pose
+    class Frames:
+        reads: list[int] = []
+
+        def __len__(self):
+            return b + 1
+
+        def __getitem__(self, i):
+            self.reads.append(i)
+            return ds[i]
+
+    frames = Frames()
+    out = filler.fill_trajectory(types.SimpleNamespace(kf=kf), frames, None, hyper, cfg=cfg)
+    assert sorted(frames.reads) == [i for i in range(b + 1) if i not in (a, b)]
+    onp.testing.assert_array_equal(out[[a, b]], kf.poses[:2])
+    onp.testing.assert_allclose(out[t], pose, atol=1e-5)
