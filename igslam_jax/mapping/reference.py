@@ -1,12 +1,13 @@
 """Pure-jnp block compositor (the `reference` backend; specs/mapping.md 2.5, 3.1, 4.3).
 
 Blocks (the renderer passes 8 x 8 pixel blocks, each with its K front-to-back candidates) are
-composited in equal groups of at most GROUP_PIXELS pixels (`lax.map` over groups, padded as
-little as that many groups allow: 160 x 120 has 300 blocks, 3 groups of 100 rather than 128 +
-128 + 44 padded to 128, which made forward+backward 1.4x slower on the `igslam run` map), one
-`lax.scan` step per candidate slot k, each step updating the (blocks, P) per-pixel state
-exactly as Inria's per-pixel loop does: alpha = min(0.99, o exp(power)); skip if power > 0 or
-alpha < 1/255; stop (without compositing) once T (1 - alpha) < 1e-4. The scans carry
+sorted by candidate count and composited in equal groups of at most GROUP_PIXELS pixels
+(`lax.map` over groups, padded as little as that many groups allow: 160 x 120 has 300 blocks, 3
+groups of 100 rather than 128 + 128 + 44 padded to 128, which made forward+backward 1.4x slower
+on the `igslam run` map), one `lax.scan` step per candidate slot k, each step updating the
+(blocks, P) per-pixel state exactly as Inria's per-pixel loop does: alpha = min(0.99,
+o exp(power)); skip if power > 0 or alpha < 1/255; stop (without compositing) once
+T (1 - alpha) < 1e-4. The scans carry
 per-pixel state only; the backward scan also emits two (K, blocks, P) arrays per group (up to
 GROUP_PIXELS x K floats each).
 
@@ -17,9 +18,11 @@ clamp gets its true derivative (zero where o exp(power) > 0.99, as gsplat; Inria
 straight through). `composite_autodiff` is the same forward without the custom rule:
 forward-mode capable, used to test the custom backward. Both scans must stay reverse-
 differentiable (static trip counts): the decay gradient of experiments/grad_through_pipeline.py
-differentiates through mapping steps, i.e. through this backward. (Tried and reverted for that
-reason: blocks sorted by candidate count, each group's loops stopping after its fullest block's
-last slot; 1.1-1.4x faster forward+backward on the `igslam run` map.)
+differentiates through mapping steps, i.e. through this backward. So the forward scan stops
+early with static trip counts: it runs in chunks of SLOT_CHUNK slots, each under a `lax.cond`
+that skips it once the group's fullest block has no candidate left (on the `igslam run` map the
+three groups need 256, ~100 and ~75 of 256 slots): forward 28.5 -> 19.3 ms, forward+backward
+74 -> 63 ms, outputs bit-identical. The backward scan stays whole (see `_skipping_scan`).
 
 Two layouts make this fast on XLA:CPU (measured at 320 x 240 / 50k Gaussians on the 2-core
 machine: compositor forward+backward 530 -> 276 ms, experiments/bench_render.py):
@@ -47,6 +50,7 @@ from igslam_jax.mapping.project import ALPHA_MIN
 ALPHA_MAX = 0.99
 T_MIN = 1e-4
 GROUP_PIXELS = 8192  # pixels composited together per scan; keeps the per-step state in cache
+SLOT_CHUNK = 32  # forward scan: slots per chunk skipped once the group's candidates are done
 
 
 def _alpha(f: jax.Array, gauss: jax.Array) -> jax.Array:
@@ -80,6 +84,30 @@ def _pixels(origins: jax.Array, local: jax.Array):
     return origins[:, None, 0] + local[None, :, 0], origins[:, None, 1] + local[None, :, 1]
 
 
+def _skipping_scan(step, init, xs, n_live: jax.Array, empty):
+    """`lax.scan(step, init, xs)` over the slots in chunks of SLOT_CHUNK, a chunk starting at or
+    after `n_live` skipped (`lax.cond`: carry unchanged, outputs `empty(chunk_length)`).
+
+    Only the forward scan uses it: under `lax.cond` the backward scan's stacked (K, T, P) outputs
+    made each executed slot ~1.35x dearer, which cancelled the skipped slots.
+    """
+    k = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    c = min(SLOT_CHUNK, k)
+    pad = -k % c
+    xs = jax.tree_util.tree_map(
+        lambda a: jnp.pad(a, [(0, pad)] + [(0, 0)] * (a.ndim - 1)).reshape(-1, c, *a.shape[1:]), xs
+    )
+
+    def chunk(carry, args):
+        start, x = args
+        return lax.cond(
+            start < n_live, lambda cr: lax.scan(step, cr, x), lambda cr: (cr, empty(c)), carry
+        )
+
+    carry, ys = lax.scan(chunk, init, (jnp.arange(0, k + pad, c), xs))
+    return carry, jax.tree_util.tree_map(lambda a: a.reshape(-1, *a.shape[2:])[:k], ys)
+
+
 def _forward(feats, valid, origins, local, inside):
     px, py = _pixels(origins, local)
     f, v, xs = _slots(feats, valid)
@@ -102,7 +130,9 @@ def _forward(feats, valid, origins, local, inside):
         jnp.zeros((4, *px.shape), px.dtype),
         _gauss(f[0], v[0], px, py),
     )
-    (trans, _, cols, _), touched = lax.scan(step, init, xs)
+    n_live = jnp.max(jnp.sum(valid, 1, dtype=jnp.int32))  # candidates are a prefix of the K slots
+    empty = lambda c: jnp.zeros((c, px.shape[0]), jnp.int32)  # noqa: E731
+    (trans, _, cols, _), touched = _skipping_scan(step, init, xs, n_live, empty)
     return jnp.moveaxis(cols[:3], 0, -1), cols[3], 1.0 - trans, jnp.moveaxis(touched, 0, 1)
 
 
@@ -181,15 +211,19 @@ composite.defvjp(_composite_fwd, _composite_bwd)
 
 
 def composite_tiles(feats, valid, origins, local, inside, *, autodiff: bool = False):
-    """`composite` (or `composite_autodiff`) over equal groups of <= GROUP_PIXELS pixels; same shapes."""
+    """`composite` (or `composite_autodiff`) over equal groups of <= GROUP_PIXELS pixels; same shapes.
+
+    Blocks are grouped in order of decreasing candidate count, so that the forward scan of all
+    but the fullest group stops early (`_skipping_scan`)."""
     fn = composite_autodiff if autodiff else composite
     n_t = feats.shape[0]
     n_g = -(-n_t // max(1, GROUP_PIXELS // local.shape[0]))
     group = -(-n_t // n_g)  # balanced groups: the least padding for n_g groups
     pad = n_g * group - n_t
+    order = jnp.argsort(-jnp.sum(valid, 1, dtype=jnp.int32), stable=True)
 
     def grouped(a):
-        a = jnp.pad(a, [(0, pad)] + [(0, 0)] * (a.ndim - 1))
+        a = jnp.pad(a[order], [(0, pad)] + [(0, 0)] * (a.ndim - 1))
         return a.reshape(n_g, group, *a.shape[1:])
 
     def one(x):
@@ -197,4 +231,5 @@ def composite_tiles(feats, valid, origins, local, inside, *, autodiff: bool = Fa
         return fn(f, v, o, local, i)
 
     outs = lax.map(one, tuple(grouped(a) for a in (feats, valid, origins, inside)))
-    return tuple(o.reshape(n_g * group, *o.shape[2:])[:n_t] for o in outs)
+    inverse = jnp.argsort(order)
+    return tuple(o.reshape(n_g * group, *o.shape[2:])[:n_t][inverse] for o in outs)
