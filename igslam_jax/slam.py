@@ -43,6 +43,7 @@ from igslam_jax.geometry import lie
 from igslam_jax.mapping.mapper import KeyframeData, MapperState, init_mapper, map_keyframe
 from igslam_jax.mapping.mapper import metrics_of as mapper_metrics
 from igslam_jax.mapping.postprocess import postprocess
+from igslam_jax.mapping.sequence import eval_renderer
 from igslam_jax.tracking import filler
 from igslam_jax.tracking import track as tracking
 from igslam_jax.tracking.state import KeyframeBuffer, TrackerState
@@ -207,18 +208,51 @@ def make_step():
 
 @functools.lru_cache(maxsize=4)
 def _postprocess_program(cfg: SlamConfig):
-    return jax.jit(
-        lambda m, kf, h: postprocess(
-            m, mapper_inputs(kf, kf.count), h, cfg=cfg.mapping, iters=cfg.mapping.post_process_iters
-        ),
-        donate_argnums=0,
-    )
+    def post_processing(m, kf, h):
+        kfs = mapper_inputs(kf, kf.count)
+        return postprocess(m, kfs, h, cfg=cfg.mapping, iters=cfg.mapping.post_process_iters)
+
+    return jax.jit(post_processing, donate_argnums=0)
 
 
 def _no_frame(cfg: SlamConfig, mode: int) -> FrameInput:
     """A FINAL_BA / MAP_ONLY input with the shapes and dtypes of `frame_input`'s."""
     image = jnp.zeros((cfg.camera.H_out, cfg.camera.W_out, 3), jnp.float32)
     return FrameInput(image=image, tstamp=jnp.float32(0.0), mode=jnp.int32(mode))
+
+
+def finish_specs(state: SlamState) -> tuple:
+    """What `finish` and `evaluate` compile for: the state's config and (tracker, mapper, hyper,
+    params) as `jax.ShapeDtypeStruct` trees (safe to keep after the state is donated)."""
+
+    def spec(tree):
+        return jax.tree_util.tree_map(
+            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=x.aval.weak_type), tree
+        )
+
+    return (state.cfg, *spec((state.tracker, state.mapper, state.hyper, state.params)))
+
+
+def precompile_finish(specs: tuple) -> None:
+    """Compile, without running anything, the programs `finish` and `evaluate` run besides the
+    step: post-processing, the trajectory filler's chunk and the evaluation render.
+
+    `igslam run` calls it in a thread while the first step compiles: XLA compiles outside the GIL
+    and the step's compilation leaves part of the second core idle (73 -> 67 s for the step and
+    these programs on the 2-core machine). Later calls with these shapes reuse the executables.
+
+    Args:
+        specs: `finish_specs(state)` of the state before the first step.
+    """
+    cfg, tracker, mapper, hyper, params = specs
+    h, w = cfg.camera.H_out, cfg.camera.W_out
+    if cfg.mapping.post_processing:
+        _postprocess_program(cfg).lower(mapper, tracker.kf, hyper).compile()
+    images = jax.ShapeDtypeStruct((filler.CHUNK, h, w, 3), jnp.float32)
+    frames = jax.ShapeDtypeStruct((filler.CHUNK,), jnp.int32)
+    filler.fill_chunk.lower(tracker.kf, images, frames, params, hyper, cfg=cfg).compile()
+    f32 = functools.partial(jax.ShapeDtypeStruct, dtype=jnp.float32)
+    eval_renderer(cfg.mapping, h, w).lower(mapper.gaussians, f32((4, 4)), f32((4,))).compile()
 
 
 @dataclasses.dataclass

@@ -62,6 +62,18 @@ def test_finish_and_evaluate(run, monkeypatch):
     monkeypatch.setattr(
         slam.tracking, "track_step", lambda *a, **k: traced.append(1) or track_step(*a, **k)
     )
+    compiled = []  # module names of the programs compiled (or read from the disk cache)
+    compile_or_get_cached = jax._src.compiler.compile_or_get_cached
+
+    def recording(backend, computation, *a, **k):
+        compiled.append(str(computation.operation.attributes["sym_name"]).strip('"'))
+        return compile_or_get_cached(backend, computation, *a, **k)
+
+    monkeypatch.setattr(jax._src.compiler, "compile_or_get_cached", recording)
+    own = {"jit_post_processing", "jit_fill_chunk", "jit_eval_render"}
+    slam.precompile_finish(slam.finish_specs(state))
+    assert own <= set(compiled)
+    compiled.clear()
     res = slam.finish(state, ds)
     assert not traced  # final global BA and last cycles ran in the run's compiled step
     assert res.c2w.shape == (100, 4, 4) and onp.all(onp.isfinite(res.c2w))
@@ -73,6 +85,7 @@ def test_finish_and_evaluate(run, monkeypatch):
         assert after[k] == int(before[k]), k
     assert int(state.next_map) < len(res.kf_frames)  # the caller's state is left as it was
     ev = slam.evaluate(res, ds)
+    assert not own & set(compiled)  # finish and evaluate reused the precompiled programs
     assert ev["num_eval_frames"] > 0 and onp.isfinite(ev["psnr"]) and onp.isfinite(ev["ssim"])
     assert set(ev["eval_frames"]).isdisjoint(set(res.kf_frames.tolist()))
     est, gt = res.c2w[:, :3, 3], ds.gt_poses[:, :3, 3]

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -112,6 +113,27 @@ class SafeFrames:
         return slam.frame_input(frame, t0)
 
 
+class Precompile:
+    """`slam.precompile_finish` in a daemon thread (started at construction), so that finish's
+    programs compile while the first step does; `wait()` joins it and re-raises its error."""
+
+    def __init__(self, specs):
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(specs,), daemon=True)
+        self._thread.start()
+
+    def _run(self, specs) -> None:
+        try:
+            slam.precompile_finish(specs)
+        except BaseException as e:  # handed to the main thread by wait()
+            self._error = e
+
+    def wait(self) -> None:
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+
+
 def _load_params(cfg):
     if cfg.tracking.update_operator != "droid":
         return None
@@ -163,6 +185,7 @@ def main(args: argparse.Namespace) -> int:
         meta = {"next_frame": next_frame, "elapsed_s": seconds, "bad_frames": frames.bad}
         save_checkpoint(ckpt, state, meta)
 
+    warm = Precompile(slam.finish_specs(state))
     every = cfg.run.checkpoint_every
     bar = tqdm(total=n, initial=start, desc="slam", unit="frame", disable=args.no_progress)
     t_run = time.perf_counter()
@@ -191,6 +214,7 @@ def main(args: argparse.Namespace) -> int:
     jax.block_until_ready(state)
     t_track = elapsed + time.perf_counter() - t_run
     checkpoint(n, t_track)
+    warm.wait()
 
     t1 = time.perf_counter()
     result = slam.finish(state, frames)

@@ -135,9 +135,14 @@ def map_sequence_batched(
 
 
 @functools.lru_cache(maxsize=8)
-def _eval_render(cfg: MappingConfig, height: int, width: int):
+def eval_renderer(cfg: MappingConfig, height: int, width: int):
+    """The jitted render (gaussians, viewmat (4, 4), intrinsics (4,)) of `render_frames`."""
     kw = dict(near=cfg.near, k_tile=cfg.k_tile, tile=cfg.tile, backend=cfg.backend)
-    return jax.jit(lambda g, vm, k: render(g, vm, k, width=width, height=height, **kw))
+
+    def eval_render(g, vm, k):
+        return render(g, vm, k, width=width, height=height, **kw)
+
+    return jax.jit(eval_render)
 
 
 def render_frames(
@@ -150,7 +155,7 @@ def render_frames(
 ) -> tuple[onp.ndarray, onp.ndarray]:
     """Render (N, 4, 4) world->camera views of the map: colours (N, H, W, 3) clipped to [0, 1]
     and depths (N, H, W). One compiled render per (cfg, size), reused across calls."""
-    f = _eval_render(cfg, height, width)
+    f = eval_renderer(cfg, height, width)
     k = jnp.asarray(intrinsics, jnp.float32)
     cols, deps = [], []
     for vm in viewmats:
