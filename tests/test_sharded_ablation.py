@@ -23,6 +23,7 @@ cfg = load_config(None, [
     "camera.cy=11.5", "camera.H_out=24", "camera.W_out=32", "data.synthetic.num_frames=9",
     "mapping.g_max=800", "mapping.iters_per_level=2", "mapping.window_size=2",
     "mapping.k_tile=64", "mapping.mask_kernel=8", "mapping.post_process_iters=4",
+    "mapping.insert_mask=all",  # no coverage render inside the cycle: a smaller program
 ])
 ds = SyntheticDataset(cfg, cache_dir=None)
 fr = [ds[i] for i in (0, 4, 8)]

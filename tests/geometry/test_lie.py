@@ -182,7 +182,7 @@ def test_gradients_finite_and_correct_at_zero(x64):
     for jac in (jax.jacfwd, jax.jacrev):
         J = jax.jit(jac(f))(zero)
         assert np.all(np.isfinite(J))
-    g = jax.grad(lambda xi: jnp.sum(lie.exp(xi) ** 2))(zero)
+    g = jax.jit(jax.grad(lambda xi: jnp.sum(lie.exp(xi) ** 2)))(zero)
     assert np.all(np.isfinite(g))
     # Finite differences (central), float64, around θ = 0 (f: retraction of generic poses).
     check_grads(jax.jit(lie.exp), (zero,), order=1, modes=("fwd", "rev"))
@@ -191,10 +191,10 @@ def test_gradients_finite_and_correct_at_zero(x64):
         jax.jit(lie.log), (lie.identity_poses(2, jnp.float64),), order=1, modes=("fwd", "rev")
     )
     # Interpolating between equal poses goes through log(identity): still finite.
-    J = jax.jacrev(lambda q: lie.interpolate(q, p, jnp.full(3, 0.4)))(p)
+    J = jax.jit(jax.jacrev(lambda q: lie.interpolate(q, p, jnp.full(3, 0.4))))(p)
     assert np.all(np.isfinite(J))
     # d/dξ of exp(ξ)·X at 0 is [I, -[X]x] (left perturbation of a point).
     X = jnp.array([0.3, -1.2, 2.0])
-    J = jax.jacfwd(lambda xi: lie.act(lie.exp(xi), X))(jnp.zeros(6))
+    J = jax.jit(jax.jacfwd(lambda xi: lie.act(lie.exp(xi), X)))(jnp.zeros(6))
     Xx = np.array([[0, -X[2], X[1]], [X[2], 0, -X[0]], [-X[1], X[0], 0]])
     np.testing.assert_allclose(J, np.concatenate([np.eye(3), -Xx], axis=1), atol=1e-12)

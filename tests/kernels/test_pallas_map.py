@@ -1,15 +1,16 @@
 """`igslam map --set mapping.backend=pallas` against the reference backend on one tiny synthetic
-setting: the Pallas kernels (interpret mode on CPU) must give the same PSNR within 0.1 dB.
+setting (the synthetic config's dense insertion, which renders the map to find uncovered pixels,
+one pyramid level): the Pallas kernels (interpret mode on CPU) must give the same Gaussian count
+and the same PSNR within 0.02 dB (measured 2026-12-17: 374 Gaussians each, PSNR equal to 1e-5).
 
-About 40 s here. Measured 2026-12-17 on the 2-core machine: 38 s for both runs (284 s before the
-kernels' zero fill of the pair-buffer padding used wide stores: in interpret mode every store
-copies the whole output)."""
+k_tile 256 so that no block of the reference drops candidates (the Pallas backend composites
+every pair; with k_tile 64 the two maps differed: 362 / 374 Gaussians, 15.8 / 17.8 dB). The
+3-level pyramid of the official insertion tripled the compiled render programs (the mapping
+cycle compiled in 21.5 s instead of 10.9 s) without testing anything backend-specific."""
 
 from __future__ import annotations
 
 import json
-
-from slam_tiny import OFFICIAL_INSERTION
 
 from igslam_jax import cli
 
@@ -17,9 +18,8 @@ TINY = [
     "camera.H=24", "camera.W=32", "camera.fx=24", "camera.fy=24", "camera.cx=15.5",
     "camera.cy=11.5", "camera.H_out=24", "camera.W_out=32",
     "data.synthetic.num_frames=6", "data.synthetic.fps=3",
-    "mapping.g_max=1024", "mapping.iters_per_level=2", "mapping.window_size=2",
-    "mapping.post_process_iters=6", "mapping.k_tile=64", "mapping.mask_kernel=4",
-    *OFFICIAL_INSERTION,
+    "mapping.g_max=2048", "mapping.iters_per_level=1", "mapping.window_size=2",
+    "mapping.post_process_iters=3", "mapping.mask_kernel=4",
 ]  # fmt: skip
 
 
@@ -33,5 +33,5 @@ def test_pallas_map_psnr_equals_reference(tmp_path):
     ref = _map(tmp_path / "reference", "reference")
     pal = _map(tmp_path / "pallas", "pallas")
     assert ref["num_gaussians"] == pal["num_gaussians"] > 0
-    assert abs(ref["psnr"] - pal["psnr"]) < 0.1
-    assert abs(ref["no_post"]["psnr"] - pal["no_post"]["psnr"]) < 0.1
+    assert abs(ref["psnr"] - pal["psnr"]) < 0.02
+    assert abs(ref["no_post"]["psnr"] - pal["no_post"]["psnr"]) < 0.02

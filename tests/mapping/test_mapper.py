@@ -167,17 +167,18 @@ def test_vmapped_schedules_equal_separate_runs():
     log-scale axis of 3072 entries off by 7e-4 relative, measured), so those match to 1e-4 on
     all but 0.1 % of the elements and to 1e-2 everywhere.
     """
+    cfg = dataclasses.replace(CFG, pyramid_scales=(1.0,))  # one render shape: half the compile
     kfs = _scene(n_kf=3)
     base = HyperConfig()
     cases = [(9.6e-4, 9.6e-4), (9.6e-4, 9.6e-6)]
     hs = [base.to_hyper(lr_means_init=a, lr_means_final=b, lr_tau=6.0) for a, b in cases]
     key = jax.random.PRNGKey(1)
-    bm, bp = map_sequence_batched(CFG, stack_hypers(hs), kfs, key)
+    bm, bp = map_sequence_batched(cfg, stack_hypers(hs), kfs, key)
     imgs, deps = np.asarray(kfs.images[:3]), np.asarray(kfs.depths[:3])
     deps = np.where(np.isfinite(deps), deps, 0.0)
     vms = np.asarray(kfs.viewmats[:3])
     for i, h in enumerate(hs):
-        m, p = map_sequence(CFG, h, kfs, key)
+        m, p = map_sequence(cfg, h, kfs, key)
         for batched, single in ((bm, m), (bp, p)):
             sb = jax.tree_util.tree_map(lambda x, i=i: x[i], batched)
             np.testing.assert_array_equal(sb.gaussians.valid, single.gaussians.valid)
@@ -187,8 +188,8 @@ def test_vmapped_schedules_equal_separate_runs():
                 off = ~np.isclose(a, b, rtol=1e-4, atol=1e-4 * np.abs(b).max())
                 assert off.mean() <= 1e-3, (f, off.sum(), np.abs(a - b).max())
                 np.testing.assert_allclose(a, b, rtol=1e-2, atol=1e-2 * np.abs(b).max())
-            ea = evaluate_map(sb, imgs, deps, vms, K, CFG)
-            eb = evaluate_map(single, imgs, deps, vms, K, CFG)
+            ea = evaluate_map(sb, imgs, deps, vms, K, cfg)
+            eb = evaluate_map(single, imgs, deps, vms, K, cfg)
             for k in ("psnr", "depth_l1_cm"):
                 np.testing.assert_allclose(ea[k], eb[k], rtol=1e-4)
     # the two schedules really differ

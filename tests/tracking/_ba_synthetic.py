@@ -7,6 +7,8 @@ homogeneous formula and the analytic Jacobians of `geometry.projective`, and dif
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as onp
@@ -56,6 +58,7 @@ def make_problem(n=3, h=6, w=8, seed=0, all_pairs=True):
     )
 
 
+@jax.jit
 def project(poses, disps, intr, ii, jj):
     """Independent reprojection via 3D points. Returns (E, h, w, 2)."""
     n, h, w = disps.shape
@@ -87,9 +90,16 @@ def dense_normal_equations(poses, disps, intr, ii, jj, target, weight, eta, fixe
 
     Returns H (M, M) with eta on the depth diagonal, g (M,) = Jπᵀ W r, and the pose count 6F.
     """
+    free = tuple(int(k) for k in onp.flatnonzero(~onp.asarray(fixed)))
+    H, g = _dense(poses, disps, intr, ii, jj, target, weight, eta, free=free)
+    return H, g, 6 * len(free)
+
+
+@functools.partial(jax.jit, static_argnames="free")
+def _dense(poses, disps, intr, ii, jj, target, weight, eta, *, free):
     n, h, w = disps.shape
-    free = onp.flatnonzero(~onp.asarray(fixed))
     nf = len(free)
+    free = jnp.asarray(free, jnp.int32)
     coords = project(poses, disps, intr, ii, jj)
     Xi = project_depth_j(poses, disps, intr, ii, jj)
     valid = (Xi * disps[ii] > 0.25)[..., None]  # homogeneous depth, as the CUDA BA
@@ -101,13 +111,14 @@ def dense_normal_equations(poses, disps, intr, ii, jj, target, weight, eta, fixe
         d = disps + x[6 * nf :].reshape(n, h, w)
         return project(lie.retract_left(poses, xi), d, intr, ii, jj).reshape(-1)
 
-    J = jax.jit(jax.jacfwd(proj_of))(jnp.zeros(6 * nf + n * h * w))
+    J = jax.jacfwd(proj_of)(jnp.zeros(6 * nf + n * h * w, disps.dtype))
     H = J.T @ (W[:, None] * J)
-    H = H + jnp.diag(jnp.concatenate([jnp.zeros(6 * nf), eta.reshape(-1)]))
+    H = H + jnp.diag(jnp.concatenate([jnp.zeros(6 * nf, H.dtype), eta.reshape(-1)]))
     g = J.T @ (W * r0)
-    return H, g, 6 * nf
+    return H, g
 
 
+@jax.jit
 def project_depth_j(poses, disps, intr, ii, jj):
     """Depth of each source pixel in the target camera (E, h, w)."""
     n, h, w = disps.shape

@@ -14,6 +14,11 @@ from _ba_synthetic import dense_normal_equations, make_problem, perturb
 from igslam_jax.geometry import lie
 from igslam_jax.tracking import ba
 
+# Jitted once per shape: the same calls dispatched op by op compile one program per primitive
+# (float64), which took most of these tests' time.
+_linearize = jax.jit(ba.linearize, static_argnames="max_degree")
+_solve_step = jax.jit(ba.solve_step, static_argnames=("motion_only", "backsub_quirk"))
+
 
 def _args(prob, poses, disps, valid=None):
     e = prob["ii"].shape[0]
@@ -64,8 +69,8 @@ def test_schur_step_equals_dense_normal_equations(x64, quirk):
     poses, disps = perturb(prob, n_fixed=1)
     fixed = ba.gauge_mask(4, 1)
     lm, ep = 1e-3, 1e-2
-    lin = ba.linearize(*_args(prob, poses, disps), max_degree=3)
-    xi, delta, m = ba.solve_step(lin, ~fixed, lm, ep, backsub_quirk=quirk)
+    lin = _linearize(*_args(prob, poses, disps), max_degree=3)
+    xi, delta, m = _solve_step(lin, ~fixed, lm, ep, backsub_quirk=quirk)
     xr, dr = _dense_step(prob, poses, disps, fixed, lm, ep, quirk=quirk)
     assert bool(m["chol_ok"]) and not bool(m["ill_conditioned"])
     assert onp.all(onp.asarray(xi[0]) == 0.0)
@@ -78,8 +83,8 @@ def test_motion_only_equals_dense(x64):
     prob = make_problem(n=3, h=5, w=6)
     poses, disps = perturb(prob, n_fixed=1)
     fixed = ba.gauge_mask(3, 1)
-    lin = ba.linearize(*_args(prob, poses, disps))
-    xi, delta, _ = ba.solve_step(lin, ~fixed, 1e-4, 0.1, motion_only=True)
+    lin = _linearize(*_args(prob, poses, disps))
+    xi, delta, _ = _solve_step(lin, ~fixed, 1e-4, 0.1, motion_only=True)
     xr, _ = _dense_step(prob, poses, disps, fixed, 1e-4, 0.1, motion_only=True)
     onp.testing.assert_allclose(xi[1:].reshape(-1), xr, atol=1e-8 * float(jnp.abs(xr).max()))
     assert onp.all(onp.asarray(delta) == 0.0)
@@ -194,8 +199,9 @@ def test_grad_of_pose_error_through_four_iterations_matches_fd(x64):
         )
         return jnp.sum(lie.log(lie.compose(p, lie.inverse(gt))) ** 2)
 
+    loss = jax.jit(loss)
     t0 = prob["target"] + 0.1
-    g = jax.grad(loss)(t0)
+    g = jax.jit(jax.grad(loss))(t0)
     assert bool(jnp.all(jnp.isfinite(g))) and float(jnp.abs(g).max()) > 0
     u = jnp.asarray(onp.random.default_rng(0).standard_normal(t0.shape))
     eps = 1e-5

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as onp
 import pytest
@@ -27,7 +28,8 @@ def test_covariance_equals_inverse_of_full_hessian(x64, n_fixed, ep):
         jnp.ones(prob["ii"].shape[0], bool),
         fixed,
     )
-    cov = covariance.covariance(*args, ep, max_degree=3)
+    # jitted: eager float64 dispatch of the same ops took ~6x as long (one compile per op)
+    cov = jax.jit(covariance.covariance, static_argnames="max_degree")(*args, ep, max_degree=3)
     H, _, m = dense_normal_equations(*args[:8], fixed)
     H = H.at[:m, :m].add(ep * jnp.eye(m))
     Hinv = jnp.linalg.inv(H)
