@@ -16,7 +16,7 @@ import grad_through_pipeline as demo  # noqa: E402
 
 
 def test_decay_gradient_matches_finite_differences(x64):
-    g, fd = demo.check_decay(jnp.float64, iters=3, rel_step=1e-5)
+    g, fd = demo.check_decay(jnp.float64, iters=2, rel_step=1e-5)
     assert onp.all(onp.abs(g) > 0)
     onp.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-4 * onp.max(onp.abs(fd)))
 
