@@ -167,7 +167,7 @@ def test_vmapped_schedules_equal_separate_runs():
     log-scale axis of 3072 entries off by 7e-4 relative, measured), so those match to 1e-4 on
     all but 0.1 % of the elements and to 1e-2 everywhere.
     """
-    cfg = dataclasses.replace(CFG, pyramid_scales=(1.0,))  # one render shape: half the compile
+    cfg = dataclasses.replace(CFG, pyramid_scales=(1.0,))  # one render shape instead of two
     kfs = _scene(n_kf=3)
     base = HyperConfig()
     cases = [(9.6e-4, 9.6e-4), (9.6e-4, 9.6e-6)]

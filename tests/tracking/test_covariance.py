@@ -10,6 +10,9 @@ from _ba_synthetic import dense_normal_equations, make_problem, perturb
 
 from igslam_jax.tracking import ba, covariance, upsample
 
+# Jitted: the same call dispatched op by op in float64 took ~6x as long (one compile per op).
+_covariance = jax.jit(covariance.covariance, static_argnames="max_degree")
+
 
 @pytest.mark.parametrize("n_fixed, ep", [(1, 0.0), (0, 1e-2)])
 def test_covariance_equals_inverse_of_full_hessian(x64, n_fixed, ep):
@@ -28,8 +31,7 @@ def test_covariance_equals_inverse_of_full_hessian(x64, n_fixed, ep):
         jnp.ones(prob["ii"].shape[0], bool),
         fixed,
     )
-    # jitted: eager float64 dispatch of the same ops took ~6x as long (one compile per op)
-    cov = jax.jit(covariance.covariance, static_argnames="max_degree")(*args, ep, max_degree=3)
+    cov = _covariance(*args, ep, max_degree=3)
     H, _, m = dense_normal_equations(*args[:8], fixed)
     H = H.at[:m, :m].add(ep * jnp.eye(m))
     Hinv = jnp.linalg.inv(H)
