@@ -265,6 +265,21 @@ class SlamConfig:
     hyper: HyperConfig = HyperConfig()
 
 
+def program_config(cfg: SlamConfig) -> SlamConfig:
+    """The part of `cfg` that compiled programs read, for closing programs over.
+
+    `data`, `run` and `hyper` go back to their defaults (the swept values are traced, in
+    `Hyper`) and the camera keeps only its working size H_out x W_out (the intrinsics are
+    arrays in the tracker state). So one compiled program serves every run that agrees on the
+    working size and the tracking, mapping and evaluation settings, whatever its sequence,
+    camera, depth scale, checkpoint cadence or `Hyper` values.
+    """
+    camera = CameraConfig(H_out=cfg.camera.H_out, W_out=cfg.camera.W_out)
+    return dataclasses.replace(
+        cfg, data=DataConfig(), camera=camera, run=RunConfig(), hyper=HyperConfig()
+    )
+
+
 def stack_hypers(hypers: list[Hyper]) -> Hyper:
     """Stack Hyper pytrees along a new leading batch axis (for `jax.vmap`)."""
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *hypers)

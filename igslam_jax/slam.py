@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as onp
 
-from igslam_jax.config import DataConfig, Hyper, RunConfig, SlamConfig
+from igslam_jax.config import Hyper, SlamConfig, program_config
 from igslam_jax.errors import UserError
 from igslam_jax.geometry import lie
 from igslam_jax.mapping.mapper import KeyframeData, MapperState, init_mapper, map_keyframe
@@ -80,9 +80,9 @@ class SlamState:
         next_map: () int32 keyframe slot the mapper takes next (all slots below are mapped).
         hyper: `Hyper` of () float32 knobs (traced; differentiable).
         params: droid update-operator parameters (None for the matcher).
-        cfg: static `SlamConfig` with `data` and `run` at their defaults: no program reads them,
-            so one compiled step serves every sequence (length, path, checkpoint cadence) that
-            shares the camera, tracking, mapping and evaluation settings.
+        cfg: static `config.program_config` of the run's config (no data, run or hyper
+            values; the camera's working size only), so one compiled step serves every run that
+            shares the working size and the tracking, mapping and evaluation settings.
     """
 
     tracker: TrackerState
@@ -129,7 +129,7 @@ def init_state(
         next_map=jnp.zeros((), jnp.int32),
         hyper=hyper,
         params=params,
-        cfg=dataclasses.replace(cfg, data=DataConfig(), run=RunConfig()),
+        cfg=program_config(cfg),
     )
 
 
@@ -310,7 +310,7 @@ def finish(state: SlamState, dataset, *, post_processing: bool | None = None) ->
     )
     do_post = cfg.mapping.post_processing if post_processing is None else post_processing
     no_post = None
-    if do_post and count > 0:
+    if do_post and int(state.next_map) > 0:  # not when tracking never initialised: no map
         no_post = jax.tree_util.tree_map(jnp.copy, mapper)
         post = _postprocess_program(cfg)
         mapper = lap("post_processing", post(mapper, tracker.kf, state.hyper))

@@ -1,4 +1,5 @@
-"""Config loading: inheritance, overrides, type checking, Hyper under vmap."""
+"""Config loading: inheritance, overrides, type checking, Hyper under vmap, the programs' part
+of a config."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from igslam_jax.config import (
     config_from_dict,
     config_to_dict,
     load_config,
+    program_config,
     stack_hypers,
 )
 from igslam_jax.errors import UserError
@@ -125,3 +127,24 @@ def test_hyper_is_a_vmappable_pytree():
     expect = jnp.stack([f(h) for h in hypers])
     assert jnp.allclose(out, expect)
     assert {f.name for f in dataclasses.fields(Hyper)} == set(dataclasses.asdict(hc))
+
+
+def test_program_config_keeps_what_programs_read():
+    base, replica = load_config(None), load_config("replica.yaml")
+    size = dict(H_out=base.camera.H_out, W_out=base.camera.W_out)
+    other = dataclasses.replace(
+        base,
+        data=replica.data,
+        camera=dataclasses.replace(replica.camera, **size),
+        run=dataclasses.replace(base.run, seed=7),
+        hyper=dataclasses.replace(base.hyper, alpha=0.9),
+    )
+    p = program_config(base)
+    assert program_config(other) == p and hash(program_config(other)) == hash(p)
+    assert (p.tracking, p.mapping, p.eval) == (base.tracking, base.mapping, base.eval)
+    assert (p.camera.H_out, p.camera.W_out) == (base.camera.H_out, base.camera.W_out)
+    for changed in (
+        dataclasses.replace(base, camera=dataclasses.replace(base.camera, H_out=96)),
+        dataclasses.replace(base, mapping=dataclasses.replace(base.mapping, g_max=10)),
+    ):
+        assert program_config(changed) != p

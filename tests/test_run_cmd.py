@@ -1,12 +1,16 @@
 """`igslam run` on a tiny synthetic setting: the run directory (trajectory, keyframes, PLY,
 renders, plots, metrics), Ctrl-C mid-run leaves a checkpoint and `--resume` ends with exactly
-the trajectory and metrics of an uninterrupted run; an existing --out is refused; an unreadable
-frame is skipped with a warning naming it."""
+the trajectory and metrics of an uninterrupted run; the TUM and Replica layouts written by
+`igslam synth` run end to end with the shipped dataset configs; a run whose tracking never
+initialises says so; an existing --out is refused; an unreadable frame is skipped with a warning
+naming it."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
+import jax
 import numpy as onp
 import pytest
 from plyfile import PlyData
@@ -14,15 +18,19 @@ from slam_tiny import TINY
 
 from igslam_jax import cli
 from igslam_jax.commands import run as run_cmd
+from igslam_jax.config import load_config
 from igslam_jax.errors import UserError
 from igslam_jax.io.trajectory import read_tum_trajectory
 
 SETS = [*TINY, "data.max_frames=30", "run.checkpoint_every=10"]
 
 
-def _args(out, *extra):
-    return ["run", "--out", str(out), "--no-progress", *[a for k in SETS for a in ("--set", k)],
-            *extra]  # fmt: skip
+def _flags(sets):
+    return [a for k in sets for a in ("--set", k)]
+
+
+def _args(out, *extra, sets=SETS):
+    return ["run", "--out", str(out), "--no-progress", *_flags(sets), *extra]
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +84,79 @@ def test_resume_equals_uninterrupted(runs):
     for k in ("ate_rmse_m", "psnr", "ssim", "depth_l1_cm", "num_keyframes", "num_gaussians"):
         assert a[k] == b[k], k
     assert (full / "map.ply").read_bytes() == (cut / "map.ply").read_bytes()
+
+
+def _tiny_sets_for(config: str) -> list[str]:
+    """--set overrides, after SETS, that give `config` the tiny run's tracking, mapping,
+    evaluation and hyper values (so the run reuses the compiled tiny step); its `data` section
+    and the camera's depth scale stay the dataset's."""
+    tiny, other = load_config(None, SETS), load_config(config, SETS)
+    sets = []
+    for section in ("camera", "tracking", "mapping", "eval", "hyper"):
+        for f in dataclasses.fields(getattr(tiny, section)):
+            value = getattr(getattr(tiny, section), f.name)
+            if f.name != "png_depth_scale" and value != getattr(getattr(other, section), f.name):
+                sets.append(f"{section}.{f.name}={json.dumps(value)}")
+    return sets
+
+
+# the programs of the tiny run that other runs with the same program config reuse
+SHARED = {"jit_slam_step", "jit_post_processing", "jit_fill_chunk", "jit_eval_render"}
+
+
+@pytest.fixture
+def compiled(monkeypatch):
+    """Module names of the programs compiled (or read from the disk cache) during a test."""
+    names = []
+    compile_or_get_cached = jax._src.compiler.compile_or_get_cached
+
+    def recording(backend, computation, *a, **k):
+        names.append(str(computation.operation.attributes["sym_name"]).strip('"'))
+        return compile_or_get_cached(backend, computation, *a, **k)
+
+    monkeypatch.setattr(jax._src.compiler, "compile_or_get_cached", recording)
+    return names
+
+
+def test_dataset_layouts_run_end_to_end(runs, tmp_path, compiled):
+    """The tiny scene written by `igslam synth` in the TUM and the Replica layout, run with
+    configs/tum.yaml and configs/replica.yaml: the readers, the depth scales and the evaluation
+    against each layout's ground truth give what the built-in scene gives (its images are
+    written as 8-bit PNGs, so tracking sees slightly other pixels), and neither run compiles a
+    step or a finish program of its own (the raw camera and the Replica depth scale differ:
+    they are not part of the programs' static config)."""
+    ref = json.loads((runs[0] / "metrics.json").read_text())
+    camera = [k for k in SETS if k.startswith(("camera.", "data.synthetic."))]
+    for fmt in ("tum", "replica"):
+        data, out = tmp_path / fmt, tmp_path / f"run_{fmt}"
+        assert (
+            cli.main(["synth", str(data), "--format", fmt, "--frames", "30", *_flags(camera)]) == 0
+        )
+        compiled.clear()
+        assert cli.main(["run", "--data", str(data), "--config", f"{fmt}.yaml", "--out", str(out),
+                         "--no-progress", *_flags([*SETS, *_tiny_sets_for(f"{fmt}.yaml")])]) == 0  # fmt: skip
+        assert not SHARED & set(compiled), (fmt, compiled)
+        m = json.loads((out / "metrics.json").read_text())
+        assert m["num_frames"] == 30 and m["tracking_initialized"]
+        assert abs(m["num_keyframes"] - ref["num_keyframes"]) <= 2, (fmt, m["num_keyframes"])
+        assert m["ate_rmse_m"] < 2 * ref["ate_rmse_m"] + 0.002, (fmt, m["ate_rmse_m"])
+        assert abs(m["psnr"] - ref["psnr"]) < 1.0, (fmt, m["psnr"], ref["psnr"])
+        assert abs(m["depth_l1_cm"] / ref["depth_l1_cm"] - 1) < 0.05, (fmt, m["depth_l1_cm"])
+
+
+def test_run_that_never_initialises_says_so(runs, tmp_path, capsys, compiled):
+    """Tracking that never reaches its warmup (the motion threshold is too high here) says so,
+    builds no map and skips post-processing; the other `Hyper` value compiles no program of its
+    own (it is traced, not part of the static config)."""
+    out = tmp_path / "still"
+    assert cli.main(_args(out, sets=[*SETS, "data.max_frames=10", "hyper.motion_thresh=100"])) == 0
+    assert not SHARED & set(compiled), compiled
+    err = capsys.readouterr().err
+    assert "tracking never initialised" in err and "hyper.motion_thresh = 100" in err
+    m = json.loads((out / "metrics.json").read_text())
+    assert not m["tracking_initialized"] and m["num_keyframes"] == 1
+    assert m["num_gaussians"] == 0 and m["no_post"] is None  # no post-processing of no map
+    assert m["seconds"].get("post_processing") is None
 
 
 def test_existing_out_is_refused(runs, capsys):

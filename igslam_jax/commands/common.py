@@ -1,4 +1,5 @@
-"""Arguments shared by the commands that read a dataset (run, map, track, inspect)."""
+"""Arguments shared by the commands that read a dataset (run, map, track, inspect), and their
+shared warning lines."""
 
 from __future__ import annotations
 
@@ -47,3 +48,14 @@ def config_path(args: argparse.Namespace) -> str:
     if args.config is not None:
         return args.config
     return str(CONFIG_DIR / getattr(args, "default_config", "synthetic.yaml"))
+
+
+def never_initialized(cfg: SlamConfig, keyframes: int) -> str:
+    """The warning line for a run whose tracking never reached its warmup."""
+    return (
+        f"warning: tracking never initialised: {keyframes} keyframe(s), "
+        f"{cfg.tracking.warmup} needed (tracking.warmup). A frame becomes a keyframe when its "
+        f"mean flow (pixels at 1/8 resolution) exceeds hyper.motion_thresh = "
+        f"{cfg.hyper.motion_thresh:g}; for slow motion or small images lower it, e.g. "
+        "--set hyper.motion_thresh=0.1"
+    )

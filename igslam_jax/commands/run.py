@@ -28,7 +28,7 @@ import numpy as onp
 from tqdm import tqdm
 
 from igslam_jax import slam
-from igslam_jax.commands.common import add_input_arguments, overrides_from_args
+from igslam_jax.commands.common import add_input_arguments, never_initialized, overrides_from_args
 from igslam_jax.config import config_to_dict, load_config
 from igslam_jax.data.registry import open_dataset
 from igslam_jax.errors import UserError
@@ -213,6 +213,9 @@ def main(args: argparse.Namespace) -> int:
     bar.close()
     jax.block_until_ready(state)
     t_track = elapsed + time.perf_counter() - t_run
+    initialized = bool(state.tracker.initialized)
+    if not initialized:
+        print(never_initialized(cfg, int(state.tracker.kf.count)), file=sys.stderr)
     checkpoint(n, t_track)
     warm.wait()
 
@@ -242,6 +245,7 @@ def main(args: argparse.Namespace) -> int:
         "num_frames": n,
         "num_keyframes": len(kf),
         "num_gaussians": num_g,
+        "tracking_initialized": initialized,
         "overflow": {k: m[k] for k in OVERFLOW_KEYS if k in m},
         "ate_scale": ev["ate_scale"],
         "num_eval_frames": ev["num_eval_frames"],

@@ -19,11 +19,12 @@ Without `--data` it tracks the built-in synthetic scene (configs/synthetic.yaml)
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as onp
 
-from igslam_jax.commands.common import add_input_arguments, config_from_args
+from igslam_jax.commands.common import add_input_arguments, config_from_args, never_initialized
 from igslam_jax.data.registry import open_dataset
 from igslam_jax.errors import UserError
 from igslam_jax.eval.ate import ate_rmse
@@ -82,6 +83,8 @@ def main(args: argparse.Namespace) -> int:
         cfg, cfg.hyper.to_hyper(), dataset, params, progress=not args.no_progress
     )
 
+    if not bool(result.state.initialized):
+        print(never_initialized(cfg, len(result.kf_frames)), file=sys.stderr)
     write_tum_trajectory(out / "trajectory.txt", result.timestamps, result.c2w)
     write_tum_trajectory(out / "keyframes.txt", result.timestamps[result.kf_frames], result.kf_c2w)
     m = dict(result.metrics)
@@ -90,6 +93,7 @@ def main(args: argparse.Namespace) -> int:
         "fps": m["fps"],
         "num_frames": m["num_frames"],
         "num_keyframes": m["num_keyframes"],
+        "tracking_initialized": bool(result.state.initialized),
         "overflow": {k: m[k] for k in OVERFLOW_KEYS},
     }
     metrics.update({k: v for k, v in m.items() if k not in metrics and k not in OVERFLOW_KEYS})

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as onp
 from tqdm import tqdm
 
-from igslam_jax.config import Hyper, SlamConfig
+from igslam_jax.config import Hyper, SlamConfig, program_config
 from igslam_jax.errors import UserError
 from igslam_jax.geometry import lie
 from igslam_jax.tracking import filler, frontend, motion_filter, operator
@@ -269,6 +269,7 @@ def track_sequence(
     if n == 0:
         raise UserError(f"dataset {getattr(dataset, 'name', '')}: no frames")
     state = init_state(cfg, params)
+    cfg = program_config(cfg)  # what the programs read: shared by runs that differ elsewhere
     step = make_step(cfg)
     stamps = onp.asarray(dataset.timestamps, onp.float64)
     t_start = time.perf_counter()
