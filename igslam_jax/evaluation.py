@@ -116,17 +116,23 @@ def trajectory_metrics(c2w: onp.ndarray, gt_c2w: onp.ndarray | None, align: str)
         align: sim3 | se3 | none.
 
     Returns:
-        {"ate_rmse_m", "ate_scale", "aligned_xyz" (N, 3)}; ATE None without ground truth.
+        {"ate_rmse_m", "ate_scale", "aligned_xyz" (N, 3), "ate_error"}; ATE None without ground
+        truth, and None with the reason in `ate_error` when no alignment exists (e.g. an
+        estimate that never moved: its positions coincide).
     """
     est = onp.asarray(c2w, onp.float64)[:, :3, 3]
-    out = {"ate_rmse_m": None, "ate_scale": None, "aligned_xyz": est}
+    out = {"ate_rmse_m": None, "ate_scale": None, "aligned_xyz": est, "ate_error": None}
     if gt_c2w is None:
         return out
     gt = onp.asarray(gt_c2w, onp.float64)
     ok = onp.all(onp.isfinite(gt.reshape(len(gt), -1)), axis=1)
     if ok.sum() < 3:
         return out
-    rmse, _, (s, R, t) = ate_rmse(gt[ok, :3, 3], est[ok], align)
+    try:
+        rmse, _, (s, R, t) = ate_rmse(gt[ok, :3, 3], est[ok], align)
+    except UserError as e:  # a degenerate point set: the run's other results still stand
+        out["ate_error"] = str(e)
+        return out
     out.update(ate_rmse_m=rmse, ate_scale=float(s), aligned_xyz=s * est @ R.T + t)
     return out
 

@@ -341,8 +341,8 @@ def evaluate(result: SlamResult, dataset, *, render_dir=None, skip=()) -> dict[s
         skip: frame indices to leave out (e.g. unreadable frames).
 
     Returns:
-        {ate_rmse_m, ate_scale, psnr, ssim, lpips, depth_l1_cm, num_eval_frames, no_post,
-        per_frame, aligned_xyz, eval_frames}.
+        {ate_rmse_m, ate_scale, ate_error (why there is no ATE, else None), psnr, ssim, lpips,
+        depth_l1_cm, num_eval_frames, no_post, per_frame, aligned_xyz, eval_frames}.
     """
     from igslam_jax.evaluation import evaluation_frames, render_metrics, trajectory_metrics
 

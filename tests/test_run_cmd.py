@@ -159,6 +159,22 @@ def test_run_that_never_initialises_says_so(runs, tmp_path, capsys, compiled):
     assert m["seconds"].get("post_processing") is None
 
 
+def test_run_with_no_readable_frame_is_refused(runs, tmp_path, capsys):
+    """Every image of another size than camera.H x W: one error line naming the dataset and
+    frame 0's problem, exit code 2 (the loop ran on blank frames; no metrics are written)."""
+    data = tmp_path / "tum"
+    camera = [k for k in SETS if k.startswith(("camera.", "data.synthetic."))]
+    assert cli.main(["synth", str(data), "--format", "tum", "--frames", "6", *_flags(camera)]) == 0
+    capsys.readouterr()
+    sets = [*SETS, "camera.H=40"]
+    argv = ["run", "--data", str(data), "--config", str(data / "igslam.yaml"), "--out",
+            str(tmp_path / "o"), "--no-progress", *_flags(sets)]  # fmt: skip
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "tum: no frame could be read (frame 0: " in err and "expected 64x40" in err
+    assert not (tmp_path / "o" / "metrics.json").exists()
+
+
 def test_existing_out_is_refused(runs, capsys):
     full, _ = runs
     assert cli.main(_args(full)) == 2

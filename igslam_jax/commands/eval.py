@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import types
 from pathlib import Path
 
@@ -90,6 +91,9 @@ def main(args: argparse.Namespace) -> int:
     if traj.is_file():
         tm = trajectory_metrics(c2w, dataset.gt_poses, cfg.eval.align)
         metrics.update(ate_rmse_m=tm["ate_rmse_m"], ate_scale=tm["ate_scale"])
+        metrics.update(ate_error=tm["ate_error"])
+        if tm["ate_error"]:
+            print(f"warning: no ATE: {tm['ate_error']}", file=sys.stderr)
         est_xyz = tm["aligned_xyz"]
     write_plots(run, per_frame, est_xyz=est_xyz, gt_c2w=dataset.gt_poses, keyframes=kf_frames)
     full = write_metrics(run, metrics)

@@ -213,6 +213,8 @@ def main(args: argparse.Namespace) -> int:
     bar.close()
     jax.block_until_ready(state)
     t_track = elapsed + time.perf_counter() - t_run
+    if len(frames.bad) == n:
+        raise UserError(f"{dataset.name}: no frame could be read (frame 0: {frames.bad[0]})")
     initialized = bool(state.tracker.initialized)
     if not initialized:
         print(never_initialized(cfg, int(state.tracker.kf.count)), file=sys.stderr)
@@ -223,14 +225,16 @@ def main(args: argparse.Namespace) -> int:
     result = slam.finish(state, frames)
     jax.block_until_ready(result.mapper)
     t_total = t_track + time.perf_counter() - t1
-    t2 = time.perf_counter()
-    ev = slam.evaluate(result, frames, render_dir=out / "renders", skip=frames.bad)
-    t_eval = time.perf_counter() - t2
-
+    # the results first: they stand whatever the evaluation finds
     write_tum_trajectory(out / "trajectory.txt", result.timestamps, result.c2w)
     kf = result.kf_frames
     write_tum_trajectory(out / "keyframes.txt", result.timestamps[kf], result.c2w[kf])
     num_g = write_ply(out / "map.ply", jax.device_get(result.mapper.gaussians))
+    t2 = time.perf_counter()
+    ev = slam.evaluate(result, frames, render_dir=out / "renders", skip=frames.bad)
+    t_eval = time.perf_counter() - t2
+    if ev["ate_error"]:
+        print(f"warning: no ATE: {ev['ate_error']}", file=sys.stderr)
     write_plots(
         out, ev["per_frame"], est_xyz=ev["aligned_xyz"], gt_c2w=dataset.gt_poses, keyframes=kf
     )
@@ -248,6 +252,7 @@ def main(args: argparse.Namespace) -> int:
         "tracking_initialized": initialized,
         "overflow": {k: m[k] for k in OVERFLOW_KEYS if k in m},
         "ate_scale": ev["ate_scale"],
+        "ate_error": ev["ate_error"],
         "num_eval_frames": ev["num_eval_frames"],
         "no_post": ev["no_post"],
         "track_map_seconds": t_track,
@@ -274,15 +279,15 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _summary(m: dict, out: Path) -> str:
-    def f(x, spec):
-        return "n/a" if x is None else format(x, spec)
+    def f(x, spec, unit=""):
+        return "n/a" if x is None else format(x, spec) + unit
 
     line = (
         f"{m['num_frames']} frames, {m['num_keyframes']} keyframes, {m['num_gaussians']} "
-        f"Gaussians, {f(m['fps'], '.2f')} fps: ATE {f(m['ate_rmse_m'], '.4f')} m, PSNR "
-        f"{f(m['psnr'], '.2f')} dB, SSIM {f(m['ssim'], '.3f')}, LPIPS {f(m['lpips'], '.3f')}, "
-        f"depth L1 {f(m['depth_l1_cm'], '.2f')} cm"
+        f"Gaussians, {f(m['fps'], '.2f')} fps: ATE {f(m['ate_rmse_m'], '.4f', ' m')}, PSNR "
+        f"{f(m['psnr'], '.2f', ' dB')}, SSIM {f(m['ssim'], '.3f')}, LPIPS {f(m['lpips'], '.3f')}, "
+        f"depth L1 {f(m['depth_l1_cm'], '.2f', ' cm')}"
     )
     if m.get("no_post"):
-        line += f" (before post-processing: PSNR {f(m['no_post']['psnr'], '.2f')} dB)"
+        line += f" (before post-processing: PSNR {f(m['no_post']['psnr'], '.2f', ' dB')})"
     return f"{line} -> {out}"

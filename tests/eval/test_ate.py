@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 from igslam_jax import cli
 from igslam_jax.errors import UserError
 from igslam_jax.eval.ate import associate, ate_from_files, ate_result_from_files, ate_rmse
+from igslam_jax.evaluation import trajectory_metrics
 
 # (gt file, estimate file, align, `evo_ape` RMSE in metres; ecosystem.md §3.2)
 GOLDEN = [
@@ -149,3 +150,17 @@ def test_cli_user_error(tmp_path, capsys, ate_cli):
     out, err = capsys.readouterr()
     assert out == ""
     assert err.count("\n") == 1 and str(missing) in err
+
+
+def test_run_trajectory_metrics_without_an_alignment():
+    """A run's ATE: the Sim(3) fit of a scaled, shifted copy is exact; None with the reason (not
+    an error that loses the run) when the estimate never moved, so no alignment exists."""
+    rng = np.random.default_rng(0)
+    gt = np.tile(np.eye(4), (12, 1, 1))
+    gt[:, :3, 3] = rng.normal(size=(12, 3))
+    est = gt.copy()
+    est[:, :3, 3] = 2.0 * gt[:, :3, 3] + 1.0
+    ok = trajectory_metrics(est, gt, "sim3")
+    assert ok["ate_error"] is None and ok["ate_rmse_m"] < 1e-9 and abs(ok["ate_scale"] - 0.5) < 1e-9
+    still = trajectory_metrics(np.tile(np.eye(4), (12, 1, 1)), gt, "sim3")
+    assert still["ate_rmse_m"] is None and "coincident" in still["ate_error"]
