@@ -18,7 +18,7 @@ import numpy as onp
 
 from igslam_jax.config import SlamConfig
 from igslam_jax.errors import UserError
-from igslam_jax.eval.ate import ate_rmse
+from igslam_jax.eval.ate import EVAL_ALIGN, ate_rmse, check_alignment
 from igslam_jax.eval.depth import depth_l1_cm
 from igslam_jax.eval.image_metrics import psnr, ssim
 from igslam_jax.eval.protocol import eval_frame_indices, summarize
@@ -120,6 +120,7 @@ def trajectory_metrics(c2w: onp.ndarray, gt_c2w: onp.ndarray | None, align: str)
         truth, and None with the reason in `ate_error` when no alignment exists (e.g. an
         estimate that never moved: its positions coincide).
     """
+    check_alignment(align, EVAL_ALIGN)  # a config error, unlike the degenerate sets caught below
     est = onp.asarray(c2w, onp.float64)[:, :3, 3]
     out = {"ate_rmse_m": None, "ate_scale": None, "aligned_xyz": est, "ate_error": None}
     if gt_c2w is None:

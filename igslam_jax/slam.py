@@ -39,6 +39,7 @@ import numpy as onp
 
 from igslam_jax.config import Hyper, SlamConfig, program_config
 from igslam_jax.errors import UserError
+from igslam_jax.eval.ate import EVAL_ALIGN, check_alignment
 from igslam_jax.geometry import lie
 from igslam_jax.mapping.mapper import KeyframeData, MapperState, init_mapper, map_keyframe
 from igslam_jax.mapping.mapper import metrics_of as mapper_metrics
@@ -114,6 +115,7 @@ def init_state(
         params: droid parameters when `tracking.update_operator == "droid"`.
         key: PRNG key of the mapper (default `PRNGKey(cfg.run.seed)`).
     """
+    check_alignment(cfg.eval.align, EVAL_ALIGN)  # before the run, not at its evaluation
     H, W = cfg.camera.H_out, cfg.camera.W_out
     if first_frame is not None and onp.shape(first_frame.image) != (H, W, 3):
         raise UserError(

@@ -23,6 +23,7 @@ from igslam_jax.errors import UserError
 from igslam_jax.io.trajectory import read_tum_trajectory
 
 SETS = [*TINY, "data.max_frames=30", "run.checkpoint_every=10"]
+SYNTH_SETS = [k for k in SETS if k.startswith(("camera.", "data.synthetic."))]  # igslam synth's
 
 
 def _flags(sets):
@@ -89,13 +90,13 @@ def test_resume_equals_uninterrupted(runs):
 def _tiny_sets_for(config: str) -> list[str]:
     """--set overrides, after SETS, that give `config` the tiny run's tracking, mapping,
     evaluation and hyper values (so the run reuses the compiled tiny step); its `data` section
-    and the camera's depth scale stay the dataset's."""
+    and its camera's depth scale stay the dataset's."""
     tiny, other = load_config(None, SETS), load_config(config, SETS)
     sets = []
-    for section in ("camera", "tracking", "mapping", "eval", "hyper"):
+    for section in ("tracking", "mapping", "eval", "hyper"):
         for f in dataclasses.fields(getattr(tiny, section)):
             value = getattr(getattr(tiny, section), f.name)
-            if f.name != "png_depth_scale" and value != getattr(getattr(other, section), f.name):
+            if value != getattr(getattr(other, section), f.name):
                 sets.append(f"{section}.{f.name}={json.dumps(value)}")
     return sets
 
@@ -123,14 +124,14 @@ def test_dataset_layouts_run_end_to_end(runs, tmp_path, compiled):
     configs/tum.yaml and configs/replica.yaml: the readers, the depth scales and the evaluation
     against each layout's ground truth give what the built-in scene gives (its images are
     written as 8-bit PNGs, so tracking sees slightly other pixels), and neither run compiles a
-    step or a finish program of its own (the raw camera and the Replica depth scale differ:
-    they are not part of the programs' static config)."""
+    step or a finish program of its own (the Replica depth scale differs: it is not part of the
+    programs' static config)."""
     ref = json.loads((runs[0] / "metrics.json").read_text())
-    camera = [k for k in SETS if k.startswith(("camera.", "data.synthetic."))]
     for fmt in ("tum", "replica"):
         data, out = tmp_path / fmt, tmp_path / f"run_{fmt}"
         assert (
-            cli.main(["synth", str(data), "--format", fmt, "--frames", "30", *_flags(camera)]) == 0
+            cli.main(["synth", str(data), "--format", fmt, "--frames", "30", *_flags(SYNTH_SETS)])
+            == 0
         )
         compiled.clear()
         assert cli.main(["run", "--data", str(data), "--config", f"{fmt}.yaml", "--out", str(out),
@@ -163,8 +164,9 @@ def test_run_with_no_readable_frame_is_refused(runs, tmp_path, capsys):
     """Every image of another size than camera.H x W: one error line naming the dataset and
     frame 0's problem, exit code 2 (the loop ran on blank frames; no metrics are written)."""
     data = tmp_path / "tum"
-    camera = [k for k in SETS if k.startswith(("camera.", "data.synthetic."))]
-    assert cli.main(["synth", str(data), "--format", "tum", "--frames", "6", *_flags(camera)]) == 0
+    assert (
+        cli.main(["synth", str(data), "--format", "tum", "--frames", "6", *_flags(SYNTH_SETS)]) == 0
+    )
     capsys.readouterr()
     sets = [*SETS, "camera.H=40"]
     argv = ["run", "--data", str(data), "--config", str(data / "igslam.yaml"), "--out",

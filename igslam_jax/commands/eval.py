@@ -90,8 +90,7 @@ def main(args: argparse.Namespace) -> int:
     est_xyz = None
     if traj.is_file():
         tm = trajectory_metrics(c2w, dataset.gt_poses, cfg.eval.align)
-        metrics.update(ate_rmse_m=tm["ate_rmse_m"], ate_scale=tm["ate_scale"])
-        metrics.update(ate_error=tm["ate_error"])
+        metrics.update({k: tm[k] for k in ("ate_rmse_m", "ate_scale", "ate_error")})
         if tm["ate_error"]:
             print(f"warning: no ATE: {tm['ate_error']}", file=sys.stderr)
         est_xyz = tm["aligned_xyz"]

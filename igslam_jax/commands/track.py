@@ -83,7 +83,8 @@ def main(args: argparse.Namespace) -> int:
         cfg, cfg.hyper.to_hyper(), dataset, params, progress=not args.no_progress
     )
 
-    if not bool(result.state.initialized):
+    initialized = bool(result.state.initialized)
+    if not initialized:
         print(never_initialized(cfg, len(result.kf_frames)), file=sys.stderr)
     write_tum_trajectory(out / "trajectory.txt", result.timestamps, result.c2w)
     write_tum_trajectory(out / "keyframes.txt", result.timestamps[result.kf_frames], result.kf_c2w)
@@ -93,7 +94,7 @@ def main(args: argparse.Namespace) -> int:
         "fps": m["fps"],
         "num_frames": m["num_frames"],
         "num_keyframes": m["num_keyframes"],
-        "tracking_initialized": bool(result.state.initialized),
+        "tracking_initialized": initialized,
         "overflow": {k: m[k] for k in OVERFLOW_KEYS},
     }
     metrics.update({k: v for k, v in m.items() if k not in metrics and k not in OVERFLOW_KEYS})

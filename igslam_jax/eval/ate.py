@@ -25,6 +25,13 @@ from igslam_jax.geometry.align import apply_alignment, umeyama
 from igslam_jax.io.trajectory import read_euroc_groundtruth, read_tum_trajectory
 
 ALIGNMENTS = ("sim3", "se3", "none")
+EVAL_ALIGN = "config key 'eval.align'"  # the run's choice of alignment, named in its errors
+
+
+def check_alignment(align: str, name: str = "--align") -> None:
+    """Raise a UserError naming `name` (the option or config key) unless `align` is known."""
+    if align not in ALIGNMENTS:
+        raise UserError(f"{name}: expected one of {', '.join(ALIGNMENTS)}, got {align!r}")
 
 
 def _nearest(short: np.ndarray, long: np.ndarray, max_diff: float) -> tuple[np.ndarray, np.ndarray]:
@@ -77,8 +84,7 @@ def ate_rmse(
     Returns:
         rmse in metres, (K, 3) aligned estimate s R est + t, and (s, R (3, 3), t (3,)).
     """
-    if align not in ALIGNMENTS:
-        raise UserError(f"--align: expected one of {', '.join(ALIGNMENTS)}, got {align!r}")
+    check_alignment(align)
     gt_xyz = np.asarray(gt_xyz, dtype=np.float64)
     est_xyz = np.asarray(est_xyz, dtype=np.float64)
     if align == "none":

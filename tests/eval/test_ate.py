@@ -164,3 +164,17 @@ def test_run_trajectory_metrics_without_an_alignment():
     assert ok["ate_error"] is None and ok["ate_rmse_m"] < 1e-9 and abs(ok["ate_scale"] - 0.5) < 1e-9
     still = trajectory_metrics(np.tile(np.eye(4), (12, 1, 1)), gt, "sim3")
     assert still["ate_rmse_m"] is None and "coincident" in still["ate_error"]
+
+
+def test_unknown_alignment_is_a_config_error():
+    """A bad `eval.align` is refused naming the key, before a run and at its evaluation (not
+    turned into a missing ATE like a degenerate trajectory)."""
+    from igslam_jax import slam
+    from igslam_jax.config import load_config
+
+    cfg = load_config(None, ["eval.align=sim4"])
+    with pytest.raises(UserError, match="config key 'eval.align': expected one of .*'sim4'"):
+        slam.init_state(cfg, cfg.hyper.to_hyper())
+    poses = np.tile(np.eye(4), (4, 1, 1))
+    with pytest.raises(UserError, match="config key 'eval.align'"):
+        trajectory_metrics(poses, poses, "sim4")
