@@ -6,7 +6,8 @@ only). With `v_*` the masks of homogeneous depth Z_j > MIN_DEPTH,
 
     dist(i → j) = Σ_p [β f_full v_full + (1 − β) f_trans v_trans] / Σ_p [β v_full + (1 − β) v_trans],
 
-and 1000 when the valid fraction (the denominator over h·w) is below 0.75.
+and 1000 when the valid fraction (the denominator over h·w) is below 0.75. Distances are in pixels
+of the official grid (`units.official_scale`), the unit of the keyframe and edge thresholds.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import jax.numpy as jnp
 
 from igslam_jax.geometry import projective
 from igslam_jax.geometry.camera import pixel_grid
+from igslam_jax.tracking.units import official_scale
 
 MIN_DEPTH = 0.25
 MIN_VALID_FRACTION = 0.75
@@ -38,7 +40,7 @@ def frame_distance(
         beta: () weight of the full flow against the translation-only flow.
 
     Returns:
-        (M,) distances in BA-grid pixels.
+        (M,) distances in official-grid pixels.
     """
     h, w = disps.shape[-2:]
     grid = pixel_grid(h, w, disps.dtype)
@@ -59,7 +61,8 @@ def frame_distance(
     num = jnp.sum(beta * f_full * v_full + (1 - beta) * f_trans * v_trans, axis=(1, 2))
     den = jnp.sum(beta * v_full + (1 - beta) * v_trans, axis=(1, 2))
     ok = den >= MIN_VALID_FRACTION * h * w
-    return jnp.where(ok, num / jnp.where(ok, den, 1.0), FAR)
+    dist = official_scale(h, w) * num / jnp.where(ok, den, 1.0)
+    return jnp.where(ok, dist, FAR)
 
 
 def distance_matrix(

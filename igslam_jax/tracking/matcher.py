@@ -41,6 +41,7 @@ from igslam_jax.tracking.matcher_features import (
 
 __all__ = [
     "MatcherFeatures",
+    "texture_weight",
     "matcher_damping",
     "matcher_features",
     "matcher_update",
@@ -49,7 +50,8 @@ __all__ = [
 
 SEARCH_TEMPERATURE = 0.05  # softmax temperature of the NCC soft-argmax
 SEARCH_MARGIN = 0.02  # NCC gain needed to prefer the search-seeded LK over LK from coords1
-TEXTURE_SCALE = 2e-4  # λ_min (per unit window weight, gray² / px²) of half confidence
+TEXTURE_SCALE = 2e-4  # λ_min of half confidence (gray² / px², window weights sum to 1) ...
+TEXTURE_DIAGONAL = 200.0  # ... at a working image of this diagonal (px); see `texture_scale`
 NCC_FLOOR = 0.5  # zero-mean NCC at or below which the photometric confidence is 0
 FB_SCALE = 1.0  # forward–backward error (full-res px) of confidence 1/e
 ETA_MIN, ETA_MAX = 1e-3, 1e-2  # damping range (DROID's η = 0.01·softplus(·) is of this size)
@@ -96,6 +98,64 @@ def _window_weights(radius: int, dtype) -> jax.Array:
     return wts / wts.sum()
 
 
+def texture_scale(height: int, width: int) -> float:
+    """The λ_min of half texture confidence for an H × W working image.
+
+    The same scene seen at k times the resolution has k times smaller intensity gradients per
+    pixel, so λ_min (a squared gradient) scales as 1 / k²: the scale follows the image diagonal
+    so that a surface gets the same confidence at 160×120 and at 640×480.
+    """
+    return TEXTURE_SCALE * (TEXTURE_DIAGONAL**2 / (height**2 + width**2))
+
+
+def _template(img: jax.Array, src: jax.Array, radius: int):
+    """Zero-mean template windows of `img` around `src` (n, 2) and their LK normal matrices.
+
+    Returns:
+        window weights (P²,), template (n, P²), gradients gx, gy (n, P²) and the normal-matrix
+        entries hxx, hxy, hyy (n,), P = 2r+1.
+    """
+    wts = _window_weights(radius, src.dtype)
+    p = 2 * radius + 1
+    t_ext = sample_windows(img, src, radius + 1)
+    tmpl = t_ext[:, 1:-1, 1:-1].reshape(-1, p * p)
+    gx = 0.5 * (t_ext[:, 1:-1, 2:] - t_ext[:, 1:-1, :-2]).reshape(-1, p * p)
+    gy = 0.5 * (t_ext[:, 2:, 1:-1] - t_ext[:, :-2, 1:-1]).reshape(-1, p * p)
+    tmpl, gx, gy = (_center(a, wts) for a in (tmpl, gx, gy))
+    hxx, hxy, hyy = (jnp.sum(wts * a * b, -1) for a, b in ((gx, gx), (gx, gy), (gy, gy)))
+    return wts, tmpl, gx, gy, (hxx, hxy, hyy)
+
+
+def _center(a: jax.Array, wts: jax.Array) -> jax.Array:
+    return a - jnp.sum(a * wts, -1, keepdims=True)
+
+
+def _texture_confidence(hess, height: int, width: int) -> jax.Array:
+    """λ / (λ + scale) of the smallest eigenvalue λ of the normal matrices (hxx, hxy, hyy)."""
+    hxx, hxy, hyy = hess
+    lam = 0.5 * (hxx + hyy - jnp.sqrt((hxx - hyy) ** 2 + 4 * hxy**2 + _EPS))
+    return lam / (lam + texture_scale(height, width))
+
+
+def texture_weight(feat: MatcherFeatures, radius: int = 5) -> jax.Array:
+    """Confidence a perfect match of each grid pixel of this frame would get (h, w, 2).
+
+    The texture factor of `matcher_update`'s weight alone (its photometric factor is 1 for an
+    exact match and it is inside the image): what the frame's own texture allows.
+
+    Args:
+        feat: one frame's `MatcherFeatures` (no leading axis).
+    """
+    gray = feat.gray[0]
+    hgt, wid = gray.shape
+    h, w = hgt // GRID, wid // GRID
+    gy, gx = jnp.meshgrid(jnp.arange(h), jnp.arange(w), indexing="ij")
+    src = GRID * jnp.stack([gx, gy], -1).reshape(-1, 2).astype(gray.dtype)
+    *_, hess = _template(gray, src, radius)
+    conf = _texture_confidence(hess, hgt, wid).reshape(h, w, 1)
+    return jnp.repeat(conf, 2, -1)
+
+
 def _lk_level(
     img_i: jax.Array, img_j: jax.Array, src: jax.Array, dst: jax.Array, radius: int, iters: int
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -109,22 +169,12 @@ def _lk_level(
     Returns:
         dst (n, 2), normal matrix entries (n, 3) as (Hxx, Hxy, Hyy), zero-mean NCC (n,).
     """
-    wts = _window_weights(radius, src.dtype)
     p = 2 * radius + 1
-    t_ext = sample_windows(img_i, src, radius + 1)
-    tmpl = t_ext[:, 1:-1, 1:-1].reshape(-1, p * p)
-    gx = 0.5 * (t_ext[:, 1:-1, 2:] - t_ext[:, 1:-1, :-2]).reshape(-1, p * p)
-    gy = 0.5 * (t_ext[:, 2:, 1:-1] - t_ext[:, :-2, 1:-1]).reshape(-1, p * p)
-
-    def center(a):
-        return a - jnp.sum(a * wts, -1, keepdims=True)
-
-    tmpl, gx, gy = center(tmpl), center(gx), center(gy)
-    hxx, hxy, hyy = (jnp.sum(wts * a * b, -1) for a, b in ((gx, gx), (gx, gy), (gy, gy)))
+    wts, tmpl, gx, gy, (hxx, hxy, hyy) = _template(img_i, src, radius)
     det = hxx * hyy - hxy**2 + _EPS
 
     def warped(d):
-        return center(sample_windows(img_j, d, radius).reshape(-1, p * p))
+        return _center(sample_windows(img_j, d, radius).reshape(-1, p * p), wts)
 
     def gauss_newton(_, d):
         res = warped(d) - tmpl
@@ -217,9 +267,7 @@ def matcher_update(
         hess = jnp.where(better[..., None], hess_s, hess)
         ncc = jnp.where(better, ncc_s, ncc)
 
-    hxx, hxy, hyy = hess[..., 0], hess[..., 1], hess[..., 2]
-    lam = 0.5 * (hxx + hyy - jnp.sqrt((hxx - hyy) ** 2 + 4 * hxy**2 + _EPS))
-    conf = lam / (lam + TEXTURE_SCALE)
+    conf = _texture_confidence((hess[..., 0], hess[..., 1], hess[..., 2]), hgt, wid)
     conf = conf * jnp.clip((ncc - NCC_FLOOR) / (1 - NCC_FLOOR), 0.0, 1.0)
     inside = (
         (dst[..., 0] >= radius)

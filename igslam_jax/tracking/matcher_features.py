@@ -1,8 +1,14 @@
 """Training-free per-frame features of the weight-free matcher, and its image sampling.
 
 Coordinates: full-resolution pixel centres are integers; grid pixel (u, v) sits at full-resolution
-(8u, 8v) (DROID convention). Level l of the image pyramid is a 2×2 box pool of level l−1, so its
-pixel x_l sits at full-resolution X = 2^l·x_l + (2^l − 1)/2 (`to_level` / `from_level`).
+(8u, 8v) (DROID convention). Level l of the image pyramid is a 2×2 box pool of level l−1 (an odd
+last row or column is padded by repeating it), so its pixel x_l sits at full-resolution
+X = 2^l·x_l + (2^l − 1)/2 (`to_level` / `from_level`).
+
+The pyramid is as deep as the image allows (`pyramid_levels`): its coarsest level is about
+`COARSEST_SIZE` pixels on the short side whatever the working size, so LK's capture range is the
+same fraction of the image (and the same number of grid pixels per official-size grid pixel) at
+160×120 and at 640×480.
 
 The correlation descriptor of search level l at full-resolution position X is the 7×7 lattice of
 a Gaussian-blurred (sigma 2·2^l px) copy of the gray image at offsets 4·2^l·(a, b), a, b ∈ {−3..3}
@@ -24,6 +30,8 @@ DESC_RADIUS = 3  # descriptor lattice half-size (7×7 taps)
 DESC_STRIDE = 4  # full-resolution pixels between descriptor taps
 DESC_BLUR = 2.0  # Gaussian sigma (full-resolution px) of the descriptor image
 WINDOW_MARGIN = 16  # px outside the image where `sample_windows` is exact
+COARSEST_SIZE = 12  # smallest short side (px) of the coarsest pyramid level
+MIN_LEVELS = 4  # at least down to 1/8 (the grid's own scale)
 _DESC_FLOOR = 0.02  # contrast floor of the normalisation (flat patches correlate weakly)
 _LUMA = (0.299, 0.587, 0.114)
 
@@ -34,7 +42,8 @@ class MatcherFeatures:
     """Per-frame precomputation (fixed shapes; a leading KF or edge axis may be added).
 
     Shapes (image H × W, grid h = H/8, w = W/8, L pyramid levels):
-        gray: tuple of L arrays, level l of shape (H / 2^l, W / 2^l): grayscale pyramid.
+        gray: tuple of L arrays, level l of shape (⌈H / 2^l⌉, ⌈W / 2^l⌉) (rounded up at each
+            halving): grayscale pyramid.
         desc: tuple of S arrays (h, w, 49): unit-norm descriptors of the grid pixels for search
             level l (the source side of a correlation).
         desc_cells: tuple of S arrays (⌈h / 2^l⌉, ⌈w / 2^l⌉, 49): the same descriptors at the
@@ -98,12 +107,31 @@ def _gaussian_blur(img: jax.Array, sigma: float) -> jax.Array:
     return jax.vmap(lambda col: jnp.convolve(col, k, mode="valid"), in_axes=1, out_axes=1)(rows)
 
 
-def matcher_features(image: jax.Array, levels: int = 4, search_levels: int = 0) -> MatcherFeatures:
+def pyramid_levels(height: int, width: int) -> int:
+    """Number of pyramid levels of an H × W image: halve while the short side stays at least
+    `COARSEST_SIZE` px, and never fewer than `MIN_LEVELS` (e.g. 160×120 → 4, 320×240 → 5,
+    512×384 and 640×480 → 6)."""
+    short, levels = min(height, width), 1
+    while short / 2**levels >= COARSEST_SIZE:
+        levels += 1
+    return max(levels, MIN_LEVELS)
+
+
+def _pool(g: jax.Array) -> jax.Array:
+    """2×2 box pool of (H, W), an odd last row / column repeated first."""
+    g = jnp.pad(g, ((0, g.shape[0] % 2), (0, g.shape[1] % 2)), mode="edge")
+    return g.reshape(g.shape[0] // 2, 2, g.shape[1] // 2, 2).mean(axis=(1, 3))
+
+
+def matcher_features(
+    image: jax.Array, levels: int | None = None, search_levels: int = 0
+) -> MatcherFeatures:
     """Grayscale pyramid and correlation descriptors of one frame.
 
     Args:
         image: (H, W, 3) float32 RGB in [0, 1]; H and W multiples of 8.
-        levels: static number of grayscale pyramid levels (level 0 = full resolution, ≤ 4).
+        levels: static number of grayscale pyramid levels (level 0 = full resolution); None =
+            `pyramid_levels(H, W)`.
         search_levels: static number of correlation search levels (0: no descriptors; the
             optional search of `matcher_update(search=True)` needs them).
 
@@ -111,10 +139,11 @@ def matcher_features(image: jax.Array, levels: int = 4, search_levels: int = 0) 
         `MatcherFeatures` (shapes in its docstring).
     """
     gray = image @ jnp.asarray(_LUMA, image.dtype)  # (H, W)
+    if levels is None:
+        levels = pyramid_levels(*gray.shape)
     pyr = [gray]
     for _ in range(levels - 1):
-        g = pyr[-1]
-        pyr.append(g.reshape(g.shape[0] // 2, 2, g.shape[1] // 2, 2).mean(axis=(1, 3)))
+        pyr.append(_pool(pyr[-1]))
 
     h, w = gray.shape[0] // GRID, gray.shape[1] // GRID
     src, tgt = [], []

@@ -1,9 +1,16 @@
-"""Keyframe decision for every input frame (specs/tracking.md §6.6).
+"""Keyframe decision for every input frame.
 
-The update operator runs once from zero motion between the last keyframe and the new frame; the
-frame becomes a keyframe when the mean predicted flow exceeds `Hyper.motion_thresh` (1/8-grid
-pixels). Frames whose flow is not trustworthy are skipped instead: a frame with (almost) no
-confident pixel (blank, saturated, or unrelated to the last keyframe), or a non-finite image.
+The update operator runs once from zero motion between the last keyframe and the new frame. The
+frame's flow is the confidence-weighted mean length of the predicted flow, in pixels of the
+official grid (`units.official_scale`); the frame becomes a keyframe when it exceeds
+`Hyper.motion_thresh`. Pixels the matcher could not follow (out of view, occluded, blurred)
+carry little weight, so they neither inflate nor dilute the flow.
+
+A frame is trusted when enough of what the keyframe can match was matched: the sum of the
+weights over the sum of `matchable` (the weight an exact match would get, i.e. the keyframe's
+texture), at least `MIN_MATCHED`. The ratio does not depend on how textured the scene is or on
+the working size, only on whether the new frame still shows the keyframe's content. An
+untrusted frame (unrelated view, severe blur, a jump beyond the matcher's range) is skipped.
 The decision is not differentiable (its outputs carry `stop_gradient`).
 """
 
@@ -16,8 +23,10 @@ import jax
 import jax.numpy as jnp
 
 from igslam_jax.tracking import operator
+from igslam_jax.tracking.units import official_scale
 
-MIN_CONFIDENCE = 0.25  # mean confidence below which the flow is not trusted (synthetic: ~0.55)
+MIN_MATCHED = 0.5  # matched share of the keyframe's matchable weight for a trusted frame
+MIN_MATCHABLE = 0.02  # mean matchable weight below which the keyframe has nothing to match
 
 
 @jax.tree_util.register_dataclass
@@ -26,10 +35,10 @@ class MotionDecision:
     """Motion-filter outcome for one frame (all () scalars).
 
     Fields:
-        flow: mean ‖Δ‖ over the grid (1/8-grid px), 0 when skipped.
-        confidence: mean operator weight over the grid.
+        flow: weighted mean ‖Δ‖ in official-grid px, 0 when untrusted.
+        confidence: matched share of the keyframe's matchable weight.
         is_keyframe: flow > thresh and the frame is trusted.
-        skipped: the frame is untrusted (low confidence or non-finite input).
+        skipped: the frame is untrusted (too little matched, or non-finite input).
     """
 
     flow: jax.Array
@@ -53,21 +62,27 @@ def motion_filter(
         params: droid parameters (None for the matcher).
         feat_kf: `FrameFeatures` of the last keyframe.
         feat_new: `FrameFeatures` of the new frame.
-        thresh: () traced threshold (`Hyper.motion_thresh`, grid px).
+        thresh: () traced threshold (`Hyper.motion_thresh`, official-grid px).
         image_ok: () bool, the new image is finite and not blank (checked by the caller).
 
     Returns:
         `MotionDecision`.
     """
-    delta, weight = operator.motion_flow(kind, params, feat_kf, feat_new)
-    delta = jax.lax.stop_gradient(delta)
-    weight = jax.lax.stop_gradient(weight)
+    delta, weight, matchable = jax.lax.stop_gradient(
+        operator.motion_flow(kind, params, feat_kf, feat_new)
+    )
+    h, w = delta.shape[:2]
     finite = jnp.all(jnp.isfinite(delta)) & jnp.all(jnp.isfinite(weight))
     delta = jnp.where(finite, delta, 0.0)
-    weight = jnp.where(finite, weight, 0.0)
-    confidence = jnp.mean(weight)
-    trusted = finite & image_ok & (confidence > MIN_CONFIDENCE)
-    flow = jnp.where(trusted, jnp.mean(jnp.linalg.norm(delta, axis=-1)), 0.0)
+    wgt = jnp.where(finite, weight[..., 0], 0.0)
+    total = jnp.sum(matchable[..., 0])
+    confidence = jnp.sum(wgt) / jnp.maximum(total, 1e-9)
+    trusted = (
+        finite & image_ok & (total > MIN_MATCHABLE * h * w) & (confidence >= MIN_MATCHED)
+    )
+    length = jnp.linalg.norm(delta, axis=-1)
+    mean = jnp.sum(wgt * length) / jnp.maximum(jnp.sum(wgt), 1e-9)
+    flow = jnp.where(trusted, official_scale(h, w) * mean, 0.0)
     return MotionDecision(
         flow=flow,
         confidence=confidence,

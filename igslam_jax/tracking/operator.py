@@ -209,7 +209,7 @@ def robust_weight(delta: jax.Array, weight: jax.Array, k: float) -> jax.Array:
 
 
 def motion_flow(kind: str, params: Any, feat_kf: FrameFeatures, feat_new: FrameFeatures):
-    """Flow from the last keyframe to a new frame from zero motion (the motion filter, §6.6).
+    """Flow from the last keyframe to a new frame from zero motion (the motion filter).
 
     Args:
         kind: static operator name.
@@ -217,7 +217,9 @@ def motion_flow(kind: str, params: Any, feat_kf: FrameFeatures, feat_new: FrameF
         feat_kf, feat_new: `FrameFeatures` of the last keyframe and the new frame (no batch axis).
 
     Returns:
-        delta (h, w, 2) grid px and weight (h, w, 2).
+        delta (h, w, 2) grid px, weight (h, w, 2), and `matchable` (h, w, 2): the weight an
+        exact match of each keyframe pixel would get (the matcher's texture factor; ones for
+        droid, whose weights are learned), the yardstick of how much of the keyframe matched.
     """
     h, w = feat_kf.net.shape[:2]
     grid = pixel_grid(h, w)[None]
@@ -229,9 +231,9 @@ def motion_flow(kind: str, params: Any, feat_kf: FrameFeatures, feat_new: FrameF
         _, delta, weight, _, _ = network.apply_update(
             params, feat_kf.net[None], feat_kf.inp[None], cr, jnp.zeros((1, h, w, 4)), zero, one, 1
         )
-        return delta[0], weight[0]
+        return delta[0], weight[0], jnp.ones_like(weight[0])
     delta, weight = matcher.matcher_update(add(feat_kf.fmap), add(feat_new.fmap), grid, one)
-    return delta[0], weight[0]
+    return delta[0], weight[0], matcher.texture_weight(feat_kf.fmap)
 
 
 def upsample_maps(x: jax.Array, upmask: jax.Array) -> jax.Array:

@@ -159,6 +159,15 @@ def track_step(
 
     def add_keyframe(st: TrackerState) -> tuple[TrackerState, jax.Array]:
         kf = frontend.insert_keyframe(st.kf, feats, to_uint8(image), tstamp, st.frames)
+        # Once the keyframes have depth, start the new one at its motion-only pose against the
+        # last keyframe (as the trajectory filler does), not at the last keyframe's pose: its
+        # edges then start near their targets, well inside the matcher's capture range.
+        pose = jax.lax.cond(
+            st.initialized,
+            lambda: filler.fill_frame(st.kf, feats, st.frames, params, hyper, cfg=cfg),
+            lambda: kf.poses[count],
+        )
+        kf = dataclasses.replace(kf, poses=kf.poses.at[count].set(pose))
         st = dataclasses.replace(st, kf=kf)
         n = kf.count
 
