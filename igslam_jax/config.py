@@ -55,8 +55,8 @@ class CameraConfig:
     cx: float = 319.5
     cy: float = 239.5
     distortion: tuple[float, ...] = ()  # OpenCV (k1, k2, p1, p2[, k3]); empty = none
-    H_out: int = 120  # working resolution (multiple of 8)
-    W_out: int = 160
+    H_out: int = 120  # working resolution (multiple of 8); 0 = chosen from the raw size
+    W_out: int = 160  # (igslam_jax.data.working_size, configs/own.yaml)
     H_edge: int = 0  # crop per side after resize
     W_edge: int = 0
     png_depth_scale: float = 5000.0  # depth PNG value / scale = metres
@@ -418,6 +418,13 @@ def config_from_dict(doc: dict) -> SlamConfig:
     return _build(SlamConfig, doc)
 
 
+def config_doc(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> dict:
+    """The mapping `load_config` builds from: the YAML file with `inherit_from` resolved and
+    the ``a.b=value`` overrides applied, not yet checked (shows which keys are set at all)."""
+    doc = _read_yaml(Path(path) if path is not None else CONFIG_DIR / "synthetic.yaml")
+    return apply_overrides(doc, list(overrides))
+
+
 def load_config(
     path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()
 ) -> SlamConfig:
@@ -425,8 +432,7 @@ def load_config(
 
     With no path, the built-in synthetic scene's config (`configs/synthetic.yaml`) is used.
     """
-    doc = _read_yaml(Path(path) if path is not None else CONFIG_DIR / "synthetic.yaml")
-    return config_from_dict(apply_overrides(doc, list(overrides)))
+    return config_from_dict(config_doc(path, overrides))
 
 
 def config_to_dict(cfg: Any) -> dict:

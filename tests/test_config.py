@@ -21,7 +21,7 @@ from igslam_jax.config import (
 )
 from igslam_jax.errors import UserError
 
-DATASETS = ["base", "synthetic", "synthetic_map", "replica", "tum", "scannet", "euroc"]
+DATASETS = ["base", "synthetic", "synthetic_map", "replica", "tum", "scannet", "euroc", "own"]
 
 
 @pytest.mark.parametrize("name", DATASETS)

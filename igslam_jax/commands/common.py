@@ -1,11 +1,30 @@
-"""Arguments shared by the commands that read a dataset (run, map, track, inspect), and their
-shared warning lines."""
+"""Arguments shared by the commands that read a dataset (run, map, track, inspect), the config
+they choose, and their shared warning lines.
+
+Config choice: `--config` if given; else, without `--data`, the command's default (the built-in
+synthetic scene's config); else the config of the dataset: `data.dataset` where the config file
+or a `--set` names it, otherwise detected from the `--data` path
+(`igslam_jax.data.detect.detect_dataset`), and with no `--config` that dataset's shipped config
+(`DATASET_CONFIGS`: configs/tum.yaml, ..., configs/own.yaml for a video or an image folder).
+"""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from igslam_jax.config import CONFIG_DIR, SlamConfig, load_config
+from igslam_jax.config import CONFIG_DIR, SlamConfig, config_doc, load_config
+from igslam_jax.data.detect import detect_dataset
+
+OWN_CONFIG = "own.yaml"  # the official values, for footage of the user's own camera
+DATASET_CONFIGS = {
+    "tum": "tum.yaml",
+    "replica": "replica.yaml",
+    "scannet": "scannet.yaml",
+    "euroc": "euroc.yaml",
+    "folder": OWN_CONFIG,
+    "video": OWN_CONFIG,
+}
 
 
 def add_input_arguments(
@@ -13,11 +32,20 @@ def add_input_arguments(
     default_out: str | None = None,
     default_config: str = "synthetic.yaml",
 ) -> None:
-    """`--data`, `--config` (default: `default_config` in configs/), `--set` (and `--out` when
-    the command writes a run directory)."""
-    parser.add_argument("--data", default=None, metavar="PATH", help="dataset root (data.path)")
+    """`--data`, `--config` (default: the dataset's config with `--data`, else `default_config`
+    in configs/), `--set` (and `--out` when the command writes a run directory)."""
     parser.add_argument(
-        "--config", default=None, help=f"YAML config (default: configs/{default_config})"
+        "--data",
+        default=None,
+        metavar="PATH",
+        help="dataset folder or video file (data.path); its type is detected unless "
+        "data.dataset is set",
+    )
+    parser.add_argument(
+        "--config",
+        default=None,
+        help=f"YAML config (default: the dataset's configs/*.yaml with --data, configs/{OWN_CONFIG} "
+        f"for a video or image folder; configs/{default_config} without --data)",
     )
     parser.set_defaults(default_config=default_config)
     if default_out is not None:
@@ -40,11 +68,23 @@ def overrides_from_args(args: argparse.Namespace) -> list[str]:
 
 
 def config_from_args(args: argparse.Namespace) -> SlamConfig:
-    return load_config(config_path(args), overrides_from_args(args))
+    """The config the command runs with (see the module docstring for the choice)."""
+    overrides = overrides_from_args(args)
+    if args.data is None:
+        return load_config(config_path(args), overrides)
+    data = config_doc(args.config or CONFIG_DIR / OWN_CONFIG, overrides).get("data")
+    dataset = data.get("dataset") if isinstance(data, dict) else None
+    if not dataset:
+        dataset = detect_dataset(Path(args.data))
+        overrides.append(f"data.dataset={dataset}")
+    path = args.config
+    if path is None:
+        path = CONFIG_DIR / DATASET_CONFIGS.get(str(dataset), args.default_config)
+    return load_config(path, overrides)
 
 
 def config_path(args: argparse.Namespace) -> str:
-    """`--config`, or the command's default config file."""
+    """`--config`, or the command's default config file (for a run without `--data`)."""
     if args.config is not None:
         return args.config
     return str(CONFIG_DIR / getattr(args, "default_config", "synthetic.yaml"))

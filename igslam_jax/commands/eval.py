@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as onp
 
 from igslam_jax.config import load_config
-from igslam_jax.data.registry import open_dataset
+from igslam_jax.data.registry import open_dataset, resolve_camera
 from igslam_jax.errors import UserError
 from igslam_jax.evaluation import evaluation_frames, render_metrics, trajectory_metrics, write_plots
 from igslam_jax.io.ply import read_ply
@@ -54,6 +54,7 @@ def main(args: argparse.Namespace) -> int:
             raise UserError(f"{run / name}: missing; is {run} a finished run directory?")
     cfg = load_config(run / "config.yaml")
     dataset = open_dataset(cfg)
+    cfg = resolve_camera(cfg, dataset)
     n = len(dataset)
     old = {}
     if (run / "metrics.json").is_file():

@@ -13,7 +13,7 @@ import numpy as onp
 from tqdm import tqdm
 
 from igslam_jax.commands.common import add_input_arguments, config_from_args
-from igslam_jax.data.registry import open_dataset
+from igslam_jax.data.registry import open_dataset, resolve_camera
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,6 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     dataset = open_dataset(cfg)
+    cfg = resolve_camera(cfg, dataset)
     n = len(dataset)
     n_pose = n_depth = 0
     first = None

@@ -29,7 +29,7 @@ import numpy as onp
 from tqdm import tqdm
 
 from igslam_jax.commands.common import add_input_arguments, config_from_args
-from igslam_jax.data.registry import open_dataset
+from igslam_jax.data.registry import open_dataset, resolve_camera
 from igslam_jax.errors import UserError
 from igslam_jax.evaluation import evaluation_frames, render_metrics, write_plots
 from igslam_jax.io.ply import write_ply
@@ -73,6 +73,7 @@ def main(args: argparse.Namespace) -> int:
     t_start, cpu_start = time.perf_counter(), time.process_time()
     cfg = config_from_args(args)
     dataset = open_dataset(cfg)
+    cfg = resolve_camera(cfg, dataset)
     n = len(dataset)
     if n == 0:
         raise UserError(f"dataset {dataset.name}: no frames")

@@ -28,9 +28,14 @@ import numpy as onp
 from tqdm import tqdm
 
 from igslam_jax import slam
-from igslam_jax.commands.common import add_input_arguments, never_initialized, overrides_from_args
+from igslam_jax.commands.common import (
+    add_input_arguments,
+    config_from_args,
+    never_initialized,
+    overrides_from_args,
+)
 from igslam_jax.config import config_to_dict, load_config
-from igslam_jax.data.registry import open_dataset
+from igslam_jax.data.registry import open_dataset, resolve_camera
 from igslam_jax.errors import UserError
 from igslam_jax.evaluation import write_plots
 from igslam_jax.io.checkpoint import load_checkpoint, save_checkpoint
@@ -145,25 +150,30 @@ def _load_params(cfg):
 
 
 def _resolve_config(args):
-    overrides = overrides_from_args(args)
+    """The config and the opened dataset: the run directory's config on `--resume` (the one
+    asked for, if any, must resolve to it), else the one asked for; camera resolved."""
     out = Path(args.out)
     if args.resume and (out / "config.yaml").is_file():
         resolved = load_config(out / "config.yaml")
-        if args.config is not None or overrides:
-            asked = load_config(args.config, overrides)
+        dataset = open_dataset(resolved)
+        if args.config is not None or overrides_from_args(args):
+            asked = config_from_args(args)
+            if config_to_dict(asked) != config_to_dict(resolved):
+                asked = resolve_camera(asked, open_dataset(asked))
             if config_to_dict(asked) != config_to_dict(resolved):
                 raise UserError(
                     f"{out / 'config.yaml'}: --resume with a different configuration; "
                     "resume with no --config/--set/--data or start a new --out"
                 )
-        return resolved
-    return load_config(args.config, overrides)
+        return resolved, dataset
+    cfg = config_from_args(args)
+    dataset = open_dataset(cfg)
+    return resolve_camera(cfg, dataset), dataset
 
 
 def main(args: argparse.Namespace) -> int:
-    cfg = _resolve_config(args)
+    cfg, dataset = _resolve_config(args)
     params = _load_params(cfg)
-    dataset = open_dataset(cfg)
     n = len(dataset)
     if n == 0:
         raise UserError(f"dataset {dataset.name}: no frames")

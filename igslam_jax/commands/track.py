@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as onp
 
 from igslam_jax.commands.common import add_input_arguments, config_from_args, never_initialized
-from igslam_jax.data.registry import open_dataset
+from igslam_jax.data.registry import open_dataset, resolve_camera
 from igslam_jax.errors import UserError
 from igslam_jax.eval.ate import ate_rmse
 from igslam_jax.io.plots import plot_trajectory
@@ -77,6 +77,7 @@ def main(args: argparse.Namespace) -> int:
             raise UserError("config key 'tracking.weights': empty; the droid operator needs one")
         params = load_params(cfg.tracking.weights)
     dataset = open_dataset(cfg)
+    cfg = resolve_camera(cfg, dataset)
     out = prepare_run_dir(args.out)
     write_config(out, cfg)
     result = track_sequence(

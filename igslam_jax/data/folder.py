@@ -6,9 +6,10 @@ as numbers, is one sequence; timestamps are the positions in that sorted list.
 Calibration: `data.calib` if set, else `calib.txt` in the folder, else the config's camera block.
 The file is DROID's one-line format `fx fy cx cy [k1 k2 p1 p2 [k3]]` (`#` comments allowed); it
 replaces camera.fx, fy, cx, cy and camera.distortion (more than four numbers -> `cv2.undistort`
-of the colour before resizing). The image size is NOT taken from the images: camera.H x camera.W
-must equal them (set `--set camera.H=.. camera.W=..`), so that the config alone fixes every
-shape; camera.fx.. can always be overridden with `--set` when there is no calibration file.
+of the colour before resizing); camera.fx.. can be set with `--set` when there is no file.
+
+The raw size (camera.H x camera.W) is the first image's; every other image must have it. A
+working size of 0 is chosen from it (`igslam_jax.data.working_size`).
 """
 
 from __future__ import annotations
@@ -19,7 +20,14 @@ from pathlib import Path
 import numpy as onp
 
 from igslam_jax.config import CameraConfig, SlamConfig
-from igslam_jax.data.preprocess import ImageSequence, natural_sorted, require_dir, require_file
+from igslam_jax.data.preprocess import (
+    ImageSequence,
+    natural_sorted,
+    read_rgb,
+    require_dir,
+    require_file,
+)
+from igslam_jax.data.working_size import camera_for_frames
 from igslam_jax.errors import UserError, where
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -62,6 +70,14 @@ def camera_with_calib(cam: CameraConfig, path: Path) -> CameraConfig:
     return dataclasses.replace(cam, fx=fx, fy=fy, cx=cx, cy=cy, distortion=dist)
 
 
+def calib_path(calib: str, folder: Path) -> Path | None:
+    """The calibration file: `calib` (data.calib) if set, else `folder/calib.txt` if present."""
+    if calib:
+        return Path(calib)
+    default = folder / "calib.txt"
+    return default if default.is_file() else None
+
+
 class FolderDataset(ImageSequence):
     """Image folder (`cfg.data.path`) with optional `calib.txt` or `data.calib`."""
 
@@ -72,15 +88,14 @@ class FolderDataset(ImageSequence):
         )
         if not images:
             raise UserError(f"{root}: no images ({' '.join(IMAGE_SUFFIXES)}) in the folder")
-        calib = Path(cfg.data.calib) if cfg.data.calib else root / "calib.txt"
-        if cfg.data.calib or calib.is_file():
-            camera = camera_with_calib(cfg.camera, calib)
-        else:
-            camera = cfg.camera
+        calib = calib_path(cfg.data.calib, root)
+        camera = cfg.camera if calib is None else camera_with_calib(cfg.camera, calib)
+        raw_hw = read_rgb(images[0]).shape[:2]
         super().__init__(
             cfg,
             name=root.name,
             colors=images,
             timestamps=onp.arange(len(images), dtype=onp.float64),
-            camera=camera,
+            camera=camera_for_frames(camera, raw_hw),
+            color_hw=raw_hw,
         )

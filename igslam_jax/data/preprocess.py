@@ -28,6 +28,7 @@ import numpy as onp
 
 from igslam_jax.config import CameraConfig, DataConfig, SlamConfig
 from igslam_jax.data.frame import Frame
+from igslam_jax.data.working_size import with_working_size
 from igslam_jax.errors import UserError
 
 # EuRoC cam0 and its ORB-SLAM2 stereo rectification (specs/ecosystem.md 1.5).
@@ -254,7 +255,8 @@ class ImageSequence:
 
     Readers collect the full (associated) lists, then this class applies start_idx / stride /
     max_frames and loads one frame per `__getitem__`. GT poses that are invalid (NaN/inf) are
-    kept as NaN rows in `gt_poses` and yield `Frame.gt_pose = None`.
+    kept as NaN rows in `gt_poses` and yield `Frame.gt_pose = None`. A working size of 0 in the
+    camera is chosen from its raw size (`igslam_jax.data.working_size`).
 
     Shapes:
         timestamps: (N,) float64 seconds; gt_poses: (N, 4, 4) float64 camera-to-world or None
@@ -275,7 +277,7 @@ class ImageSequence:
     ):
         keep = select_indices(len(colors), cfg.data, name)
         self.name = name
-        self.camera = camera or cfg.camera
+        self.camera = with_working_size(camera or cfg.camera)
         self._colors = [colors[i] for i in keep]
         self._depths = [depths[i] for i in keep] if depths is not None else None
         self._timestamps = onp.asarray(timestamps, onp.float64)[keep]

@@ -1,11 +1,12 @@
 """Video-file reader (any container/codec OpenCV's VideoCapture decodes).
 
-`data.path` is the video file and `data.calib` a DROID calibration file (required; see
-`igslam_jax.data.folder.read_calib`), whose values replace camera.fx.. and camera.distortion;
-camera.H x camera.W must equal the video's frame size. Timestamps are frame index / fps (fps 1
-when the container reports none). The frame count is found once by grabbing every frame (header
-counts are unreliable); frames are decoded lazily, sequential access stays on one open capture
-and going backwards reopens the file.
+`data.path` is the video file and `data.calib` a DROID calibration file (default: `calib.txt`
+next to the video; one of them is required; see `igslam_jax.data.folder.read_calib`), whose
+values replace camera.fx.. and camera.distortion. The raw size (camera.H x camera.W) is the
+first frame's, and a working size of 0 is chosen from it (`igslam_jax.data.working_size`).
+Timestamps are frame index / fps (fps 1 when the container reports none). The frame count is
+found once by grabbing every frame (header counts are unreliable); frames are decoded lazily,
+sequential access stays on one open capture and going backwards reopens the file.
 """
 
 from __future__ import annotations
@@ -16,9 +17,10 @@ import cv2
 import numpy as onp
 
 from igslam_jax.config import SlamConfig
-from igslam_jax.data.folder import camera_with_calib
+from igslam_jax.data.folder import calib_path, camera_with_calib
 from igslam_jax.data.frame import Frame
 from igslam_jax.data.preprocess import prepare_image, require_file, select_indices, to_rgb
+from igslam_jax.data.working_size import camera_for_frames
 from igslam_jax.errors import UserError
 
 
@@ -34,18 +36,25 @@ class VideoDataset:
 
     def __init__(self, cfg: SlamConfig):
         path = require_file(Path(cfg.data.path), "video file")
-        if not cfg.data.calib:
-            raise UserError("config key 'data.calib': a video needs a calibration file")
-        self.camera = camera_with_calib(cfg.camera, Path(cfg.data.calib))
+        calib = calib_path(cfg.data.calib, path.parent)
+        if calib is None:
+            raise UserError(
+                f"config key 'data.calib': a video needs a calibration file "
+                f"'fx fy cx cy [k1 k2 p1 p2 [k3]]' (none set, no {path.parent / 'calib.txt'})"
+            )
+        camera = camera_with_calib(cfg.camera, calib)
         self.name = path.stem
         self._path = path
         cap = _open(path)
         fps = cap.get(cv2.CAP_PROP_FPS)
-        count = 0
-        while cap.grab():
+        ok, first = cap.read()
+        count = int(ok and first is not None)
+        while count and cap.grab():
             count += 1
         cap.release()
         self._keep = select_indices(count, cfg.data, str(path))
+        self._raw_hw = first.shape[:2]  # (H, W) of frame 0; every frame must have it
+        self.camera = camera_for_frames(camera, self._raw_hw)
         self._timestamps = self._keep / (fps if fps > 0 else 1.0)
         self._intrinsics = onp.asarray(self.camera.intrinsics_out(), onp.float64)
         self._cap: cv2.VideoCapture | None = None
@@ -86,7 +95,7 @@ class VideoDataset:
         return Frame(
             index=i,
             timestamp=float(self._timestamps[i]),
-            image=prepare_image(self._raw(k), self.camera, name=name),
+            image=prepare_image(self._raw(k), self.camera, name=name, expect_hw=self._raw_hw),
             intrinsics=self._intrinsics.copy(),
             name=name,
         )

@@ -12,7 +12,7 @@ from igslam_jax.data.folder import FolderDataset, read_calib
 from igslam_jax.data.registry import open_dataset
 from igslam_jax.errors import UserError
 
-SHRINK = ["camera.H=48", "camera.W=64", "camera.H_out=24", "camera.W_out=32"]
+SHRINK = ["camera.H_out=24", "camera.W_out=32"]  # the raw size is the images'
 N = 11  # img_0 .. img_10: natural order puts img_10 last (lexicographic would put it third)
 
 
@@ -87,7 +87,25 @@ def test_missing_calib_file(folder):
         open_dataset(_cfg(folder[0], "data.calib=nothere.txt"))
 
 
-def test_size_mismatch_with_config_names_file(folder):
+def test_size_and_working_size_from_the_images(folder, tmp_path):
+    """configs/own.yaml sets no camera size: the raw size is the first image's and the working
+    size is chosen from it (here 656x492 -> 512x384, intrinsics scaled by 512 / 656)."""
+    root = tmp_path / "big"
+    rgb = random_rgb(2, 492, 656, seed=1)
+    write_folder(root, rgb)
+    write_calib(root / "calib.txt", [500.0, 510.0, 330.0, 245.0])
+    cfg = load_config("own.yaml", ["data.dataset=folder", f"data.path={root}"])
+    ds = open_dataset(cfg)
+    assert (ds.camera.H, ds.camera.W, ds.camera.H_out, ds.camera.W_out) == (492, 656, 384, 512)
+    f = ds[1]
+    assert f.image.shape == (384, 512, 3)
+    sx, sy = 512 / 656, 384 / 492
+    onp.testing.assert_allclose(f.intrinsics, [500.0 * sx, 510.0 * sy, 330.0 * sx, 245.0 * sy])
+    ref = cv2.resize(rgb[1], (512, 384), interpolation=cv2.INTER_LINEAR) / 255.0
+    onp.testing.assert_allclose(f.image, ref, atol=1e-6)
+
+
+def test_size_mismatch_with_the_first_image_names_file(folder):
     root, rgb = folder
     cv2.imwrite(str(root / "img_3.png"), rgb[3][:40, :, ::-1].copy())
     ds = open_dataset(_cfg(root))

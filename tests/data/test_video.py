@@ -11,7 +11,7 @@ from igslam_jax.data.registry import open_dataset
 from igslam_jax.data.video import VideoDataset
 from igslam_jax.errors import UserError
 
-SHRINK = ["camera.H=48", "camera.W=64", "camera.H_out=24", "camera.W_out=32"]
+SHRINK = ["camera.H_out=24", "camera.W_out=32"]  # the raw size is the video's
 N, FPS = 7, 12.5
 
 
@@ -56,7 +56,8 @@ def test_clipping_and_random_access(video):
 
 
 def test_calib_required(video):
-    with pytest.raises(UserError, match="data.calib"):
+    video[1].unlink()  # no data.calib and no calib.txt next to the video
+    with pytest.raises(UserError, match=r"'data.calib': a video needs a calibration file"):
         open_dataset(_cfg(video[0], ""))
 
 
@@ -69,8 +70,39 @@ def test_missing_and_unreadable_video(video, tmp_path):
         open_dataset(_cfg(bad, video[1]))
 
 
-def test_size_mismatch_names_video(video):
+def test_frame_of_another_size_names_video_and_frame(video, monkeypatch):
     path, calib, _ = video
-    ds = open_dataset(_cfg(path, calib, "camera.W=60"))
-    with pytest.raises(UserError, match=r"walk\.avi#0: image size differs: 64x48, expected 60x48"):
-        ds[0]
+    ds = open_dataset(_cfg(path, calib))
+    raw = VideoDataset._raw
+    monkeypatch.setattr(
+        VideoDataset, "_raw", lambda self, k: raw(self, k)[:40] if k == 3 else raw(self, k)
+    )
+    ds[2]
+    with pytest.raises(UserError, match=r"walk\.avi#3: image size differs: 64x40, expected 64x48"):
+        ds[3]
+
+
+def test_size_and_working_size_from_the_frames(video):
+    """configs/own.yaml sets no camera size: the raw size is the video's (the config's 640x480
+    default does not apply) and the working size is chosen from it (64x48 kept as is)."""
+    path, calib, rgb = video
+    cfg = load_config(
+        "own.yaml", [f"data.path={path}", "data.dataset=video", f"data.calib={calib}"]
+    )
+    assert (cfg.camera.H, cfg.camera.W, cfg.camera.H_out, cfg.camera.W_out) == (480, 640, 0, 0)
+    ds = open_dataset(cfg)
+    cam = ds.camera
+    assert (cam.H, cam.W, cam.H_out, cam.W_out) == (48, 64, 48, 64)
+    f = ds[0]
+    assert f.image.shape == (48, 64, 3) and _close_raw(f.image, rgb[0])
+    onp.testing.assert_allclose(f.intrinsics, [50.0, 52.0, 32.0, 24.0])
+
+
+def test_calib_txt_next_to_the_video_is_the_default(video):
+    path, _, _ = video
+    ds = open_dataset(_cfg(path, ""))
+    onp.testing.assert_allclose(ds[0].intrinsics, [25.0, 26.0, 16.0, 12.0])
+
+
+def _close_raw(image, raw):
+    return onp.abs(image - raw / 255.0).max() <= 0.5 / 255 + 1e-6
