@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from igslam_jax import slam  # noqa: E402
 from igslam_jax.config import load_config  # noqa: E402
-from igslam_jax.data.registry import open_dataset  # noqa: E402
+from igslam_jax.data.registry import open_dataset, resolve_camera  # noqa: E402
 from igslam_jax.io.ply import write_ply  # noqa: E402
 from igslam_jax.io.rundir import peak_rss_mb  # noqa: E402
 
@@ -49,6 +49,7 @@ def main() -> None:
     args = ap.parse_args()
     cfg = load_config(args.config, args.set)
     ds = open_dataset(cfg)
+    cfg = resolve_camera(cfg, ds)
     n = len(ds)
     state = slam.init_state(cfg, cfg.hyper.to_hyper(), ds[0])
     step = slam.make_step()

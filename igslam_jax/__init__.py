@@ -3,9 +3,11 @@
 Public API::
 
     cfg = igslam_jax.load_config("configs/tum.yaml", ["data.path=/data/fr1_desk"])
+    dataset = igslam_jax.open_dataset(cfg)
+    cfg = igslam_jax.resolve_camera(cfg, dataset)  # the camera the reader settled on
     state = igslam_jax.init_state(cfg, cfg.hyper.to_hyper())
     step = igslam_jax.make_step()                  # jax.jit(slam_step), state donated
-    for frame in igslam_jax.open_dataset(cfg):
+    for frame in dataset:
         state, out = step(state, igslam_jax.frame_input(frame))
     result = igslam_jax.finish(state, dataset)
     metrics = igslam_jax.evaluate(result, dataset)
@@ -18,6 +20,7 @@ __all__ = [
     "SlamConfig",
     "load_config",
     "open_dataset",
+    "resolve_camera",
     "init_state",
     "slam_step",
     "make_step",
@@ -29,6 +32,7 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "open_dataset": "igslam_jax.data.registry",
+    "resolve_camera": "igslam_jax.data.registry",
     "init_state": "igslam_jax.slam",
     "slam_step": "igslam_jax.slam",
     "make_step": "igslam_jax.slam",
