@@ -8,7 +8,7 @@ TINY = [
     "tracking.kf_max=16", "tracking.frontend_window=8", "tracking.warmup=4",
     "tracking.max_factors=24", "tracking.init_iters=2", "tracking.iters1=2", "tracking.iters2=1",
     "tracking.global_every=3", "tracking.global_iters=1", "tracking.global_e_max=48",
-    "hyper.motion_thresh=0.05", "hyper.keyframe_thresh=0.12",
+    "hyper.motion_thresh=0.4", "hyper.keyframe_thresh=0.96",
     "mapping.g_max=3000", "mapping.iters_per_level=2", "mapping.window_size=3",
     "mapping.post_process_iters=20", "mapping.k_tile=64", "mapping.mask_kernel=8",
     "mapping.densify_every=10", "mapping.densify_offset=3",

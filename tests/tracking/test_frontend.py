@@ -62,7 +62,8 @@ def _np_dist_one(Gi, Gj, d, intr, beta):
         f = onp.hypot(fx * P[..., 0] / z + cx - u, fy * P[..., 1] / z + cy - v)
         num += b * onp.sum(f * ok)
         den += b * onp.sum(ok)
-    return 1000.0 if den / (h * w) < 0.75 else num / den
+    official = onp.hypot(48, 64) / onp.hypot(h, w)  # grid px -> px of the 512x384 image's grid
+    return 1000.0 if den / (h * w) < 0.75 else official * num / den
 
 
 def test_frame_distance_matches_numpy_formula():

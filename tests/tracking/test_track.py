@@ -20,7 +20,7 @@ OVERRIDES = [
     "tracking.kf_max=12", "tracking.frontend_window=8", "tracking.warmup=4",
     "tracking.max_factors=24", "tracking.init_iters=2", "tracking.iters1=2", "tracking.iters2=1",
     "tracking.global_every=3", "tracking.global_iters=1", "tracking.global_e_max=48",
-    "hyper.motion_thresh=0.05", "hyper.keyframe_thresh=0.12",
+    "hyper.motion_thresh=0.4", "hyper.keyframe_thresh=0.96",
 ]  # fmt: skip
 
 
