@@ -79,7 +79,21 @@ class SyntheticConfig:
 
     seed: int = 0  # scene layout, textures and camera path are deterministic from this
     num_frames: int = 100
-    fps: float = 30.0  # timestamps = index / fps
+    fps: float = 30.0  # timestamps = index / fps (the scene's rig; a trajectory has its own)
+    # A real camera path (igslam_jax.data.trajectory_path): TUM groundtruth.txt or EuRoC
+    # state_groundtruth_estimate0/data.csv; "" = the scene's sinusoidal rig. Sampled at the
+    # source camera's rate (TUM 30 Hz, EuRoC 20 Hz) and placed in the room by a rigid transform.
+    trajectory: str = ""
+    trajectory_start: float = 0.0  # seconds after the file's first pose
+    speed: float = 1.0  # the camera moves speed x farther per frame (rig or trajectory)
+    # Real-camera nuisances (igslam_jax.data.nuisance), 0 = off, deterministic from the seed.
+    gain_step: float = 0.0  # auto-exposure: relative gain step every 1-2 s (e.g. 0.25)
+    blur_exposure: float = 0.0  # motion blur: exposure time (s, e.g. 0.03)
+    blur_samples: int = 5  # sub-frame renders averaged per blurred frame (odd)
+    read_noise: float = 0.0  # Gaussian noise std (intensity in [0, 1]); noise => 8-bit rounding
+    shot_noise: float = 0.0  # shot noise variance per unit intensity (e.g. 1e-3)
+    vignette: float = 0.0  # weight of the cos^4 falloff (1 = pure cos^4)
+    lowtex: float = 0.0  # contrast removed from the far wall (+y) texture (1 = uniform)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -2,7 +2,8 @@
 
 `SyntheticDataset(cfg)` is the default input of `igslam run`: the scene of
 `cfg.data.synthetic.seed` (igslam_jax.data.synthetic_scene), its camera path sampled at
-`num_frames` / `fps`, clipped by `data.start_idx / stride / max_frames`. Frames are rendered
+`num_frames` / `fps` (or a real trajectory window, and any real-camera nuisances:
+igslam_jax.data.synthetic_sequence), clipped by `data.start_idx / stride / max_frames`. Frames are rendered
 directly at the working resolution (camera.H_out x W_out) with `camera.intrinsics_out()`, not
 rendered at the raw size and resized: the geometry is the same as the loaders' resize + crop rule
 and the ground-truth depth stays exact. (The DROID-family intrinsics scaling has no half-pixel
@@ -47,10 +48,11 @@ import yaml
 from tqdm import tqdm
 
 from igslam_jax.config import SlamConfig, config_to_dict
-from igslam_jax.data import synthetic_scene
+from igslam_jax.data import nuisance, synthetic_scene, synthetic_sequence, trajectory_path
 from igslam_jax.data.frame import Frame
 from igslam_jax.data.preprocess import select_indices
-from igslam_jax.data.synthetic_scene import SyntheticScene, scene_from_seed
+from igslam_jax.data.synthetic_scene import SyntheticScene
+from igslam_jax.data.synthetic_sequence import SyntheticSequence
 from igslam_jax.errors import UserError
 from igslam_jax.io.trajectory import matrix_to_quat_xyzw
 
@@ -79,10 +81,13 @@ class _View:
     width: int
     height: int
     intrinsics: tuple[float, float, float, float]
+    sequence: str  # SyntheticSequence.key: the path and nuisances ("" = the rig, none)
 
     def digest(self) -> str:
         """Cache key: this view, the renderer's source and the libraries that shape the frames."""
-        h = hashlib.sha1(Path(synthetic_scene.__file__).read_bytes())
+        h = hashlib.sha1()
+        for module in (synthetic_scene, synthetic_sequence, trajectory_path, nuisance):
+            h.update(Path(module.__file__).read_bytes())
         versions = (onp.__version__, skimage.__version__, cv2.__version__)
         h.update(repr((dataclasses.astuple(self), versions)).encode())
         return h.hexdigest()[:16]
@@ -102,22 +107,18 @@ class SyntheticDataset:
 
     def __init__(self, cfg: SlamConfig, *, cache_dir: str | os.PathLike | None = "default"):
         syn = cfg.data.synthetic
-        if syn.num_frames < 1:
-            raise UserError(
-                f"config key 'data.synthetic.num_frames': must be >= 1, got {syn.num_frames}"
-            )
-        if not syn.fps > 0:
-            raise UserError(f"config key 'data.synthetic.fps': must be > 0, got {syn.fps}")
+        self.sequence = SyntheticSequence.from_config(syn)
         self.name = f"synthetic-seed{syn.seed}"
-        self.scene: SyntheticScene = scene_from_seed(syn.seed)
+        self.scene: SyntheticScene = self.sequence.scene
         self._keep = select_indices(syn.num_frames, cfg.data, f"synthetic scene {self.name}")
-        t_all, c2w_all = self.scene.camera_path(syn.num_frames, syn.fps)
-        self._timestamps = t_all[self._keep]
-        self._gt = c2w_all[self._keep]
+        self._timestamps = self.sequence.timestamps[self._keep]
+        self._gt = self.sequence.c2w[self._keep]
         cam = cfg.camera
         intr = tuple(float(v) for v in cam.intrinsics_out())
         self._intrinsics = onp.asarray(intr, onp.float64)
-        self._view = _View(syn.seed, float(syn.fps), cam.W_out, cam.H_out, intr)
+        self._view = _View(
+            syn.seed, self.sequence.rate, cam.W_out, cam.H_out, intr, self.sequence.key
+        )
         cache_dir = default_cache_dir() if cache_dir == "default" else cache_dir
         self._disk = None if cache_dir is None else Path(cache_dir) / self._view.digest()
         frame_bytes = cam.W_out * cam.H_out * 16
@@ -145,7 +146,7 @@ class SyntheticDataset:
                 rgb, depth = z["rgb"], z["depth"]
         v = self._view
         if rgb is None or rgb.shape != (v.height, v.width, 3) or depth.shape != rgb.shape[:2]:
-            rgb, depth = self.scene.render(self._gt[i], v.intrinsics, v.width, v.height)
+            rgb, depth = self.sequence.render(int(self._keep[i]), v.intrinsics, v.width, v.height)
             if path is not None:
                 _save_npz(path, rgb=rgb, depth=depth)
         if len(self._memory) < self._memory_slots:
@@ -229,11 +230,14 @@ def _tum_lists(root: Path, stamps: list[str], c2w: onp.ndarray) -> None:
     )
 
 
-def _readback_config(cfg: SlamConfig, fmt: str, out: Path) -> dict:
+def _readback_config(cfg: SlamConfig, fmt: str, out: Path, fps: float) -> dict:
     doc = config_to_dict(cfg)
     doc["data"].update(dataset=fmt, path=str(out.resolve()))
     doc["camera"].update(png_depth_scale=DEPTH_SCALE[fmt], distortion=[])  # ideal pinhole
-    if fmt == "tum" and cfg.data.synthetic.fps >= cfg.data.frame_rate > 0:
+    syn = doc["data"]["synthetic"]
+    if syn["trajectory"]:
+        syn["trajectory"] = str(Path(syn["trajectory"]).resolve())
+    if fmt == "tum" and fps >= cfg.data.frame_rate > 0:
         doc["data"]["frame_rate"] = 0.0  # the TUM thinning would drop frames: keep them all
     return doc
 
@@ -259,14 +263,8 @@ def write_synthetic(
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UserError(f"{out}: already exists and is not an empty folder; refusing to overwrite")
     syn, cam = cfg.data.synthetic, cfg.camera
-    if syn.num_frames < 1:
-        raise UserError(
-            f"config key 'data.synthetic.num_frames': must be >= 1, got {syn.num_frames}"
-        )
-    if not syn.fps > 0:
-        raise UserError(f"config key 'data.synthetic.fps': must be > 0, got {syn.fps}")
-    scene = scene_from_seed(syn.seed)
-    t, c2w = scene.camera_path(syn.num_frames, syn.fps)
+    seq = SyntheticSequence.from_config(syn)
+    t, c2w = seq.timestamps, seq.c2w
     intr = (cam.fx, cam.fy, cam.cx, cam.cy)
     scale = DEPTH_SCALE[fmt]
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -281,7 +279,7 @@ def write_synthetic(
         for i in tqdm(
             range(syn.num_frames), desc=f"synth {fmt}", unit="frame", disable=not progress
         ):
-            rgb, depth = scene.render(c2w[i], intr, cam.W, cam.H)
+            rgb, depth = seq.render(i, intr, cam.W, cam.H)
             if fmt == "tum":
                 _imwrite(tmp / "rgb" / f"{stamps[i]}.png", _to_u8(rgb))
                 _imwrite(tmp / "depth" / f"{stamps[i]}.png", _to_u16(depth, scale))
@@ -303,7 +301,7 @@ def write_synthetic(
             }
             (tmp / "cam_params.json").write_text(json.dumps({"camera": {**params, "scale": scale}}))
         (tmp / "calib.txt").write_text(" ".join(f"{v:.9g}" for v in intr) + "\n")
-        doc = _readback_config(cfg, fmt, out)
+        doc = _readback_config(cfg, fmt, out, seq.rate)
         (tmp / "igslam.yaml").write_text(
             "# Reads this folder back: igslam run --config igslam.yaml\n"
             + yaml.safe_dump(doc, sort_keys=False)

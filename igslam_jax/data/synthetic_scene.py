@@ -101,6 +101,12 @@ def sample_texture(tex: onp.ndarray, s: onp.ndarray, t: onp.ndarray) -> onp.ndar
     return out if tex.ndim == 3 else out[:, 0]
 
 
+def _pull(values: onp.ndarray, tex: onp.ndarray, contrast: float) -> onp.ndarray:
+    """Texture samples (M, C) or (M,) pulled towards the texture's mean: mean + c (v - mean)."""
+    mean = tex.reshape(-1, tex.shape[2]).mean(0) if tex.ndim == 3 else tex.mean()
+    return (mean + contrast * (values - mean)).astype(onp.float32)
+
+
 @dataclasses.dataclass(frozen=True)
 class Material:
     """A textured surface: albedo(uv) = tint * base(uv) * (1 + gain * (detail(uv) - 0.5)).
@@ -115,6 +121,7 @@ class Material:
     detail: str  # grayscale detail texture name
     detail_scale: float  # detail texels per metre
     detail_offset: tuple[float, float]
+    contrast: float = 1.0  # both textures pulled towards their mean: 1 = as they are, 0 = flat
 
     def albedo(self, uv: onp.ndarray) -> onp.ndarray:
         """(M, 2) surface coordinates (m) -> (M, 3) float32 albedo in [0, 1]."""
@@ -131,6 +138,9 @@ class Material:
             uv[:, 0] * self.detail_scale + self.detail_offset[0],
             uv[:, 1] * self.detail_scale + self.detail_offset[1],
         )
+        if self.contrast != 1.0:
+            base = _pull(base, bank[self.texture], self.contrast)
+            detail = _pull(detail, bank[self.detail], self.contrast)
         col = (0.08 + 0.84 * base) * onp.asarray(self.tint, onp.float32)
         col = col * (1.0 + _DETAIL_GAIN * (detail[:, None] - 0.5))
         return onp.clip(col, 0.0, 1.0).astype(onp.float32)
@@ -540,6 +550,15 @@ class SyntheticScene:
         room_mats = mats.faces("wall", 4) + mats.faces("floor", 2)  # -x +x -y +y walls, floor, ceil
         room = Box(onp.array([0.0, 0.0, size[2] / 2]), size / 2, 0.0, room_mats, inside=True)
         return cls(seed, size, (room, *_layout(rngs["layout"], mats, size, rig)), rig)
+
+    def with_face_contrast(self, face: int, contrast: float) -> SyntheticScene:
+        """This scene with the room's face `face` (0 -x, 1 +x, 2 -y, 3 +y wall, 4 floor,
+        5 ceiling) textured at `contrast` (see `Material.contrast`)."""
+        room = self.primitives[0]
+        mats = list(room.materials)
+        mats[face] = dataclasses.replace(mats[face], contrast=float(contrast))
+        room = dataclasses.replace(room, materials=tuple(mats))
+        return dataclasses.replace(self, primitives=(room, *self.primitives[1:]))
 
     def camera_path(self, num_frames: int, fps: float) -> tuple[onp.ndarray, onp.ndarray]:
         """(N,) timestamps index / fps and (N, 4, 4) camera-to-world poses."""
