@@ -1,0 +1,55 @@
+"""Writing an experiment's results: a markdown table, the JSON record and a figure.
+
+lines = markdown_table(rows, COLUMNS)           # COLUMNS: (header, key, format) triples
+write_results(out, "bench_x", title, lines, record)  # -> out/bench_x.md, out/bench_x.json
+save_figure(fig, out / "bench_x.png")
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+Column = tuple[str, str, str | Callable[[Any], str]]  # header, row key, format spec or function
+
+
+def cell(value: Any, fmt: str | Callable[[Any], str] = "") -> str:
+    """One table cell: n/a for None, `fmt` applied to the value otherwise."""
+    if value is None:
+        return "n/a"
+    if callable(fmt):
+        return fmt(value)
+    return format(value, fmt) if fmt else str(value)
+
+
+def markdown_table(rows: Sequence[dict], columns: Sequence[Column]) -> list[str]:
+    """Lines of a markdown table with one row per dict (missing keys read as None)."""
+    lines = ["| " + " | ".join(h for h, _, _ in columns) + " |"]
+    lines.append("|" + "---|" * len(columns))
+    for row in rows:
+        lines.append("| " + " | ".join(cell(row.get(k), f) for _, k, f in columns) + " |")
+    return lines
+
+
+def write_results(
+    out: str | Path, stem: str, title: str, lines: Sequence[str], record: Any
+) -> tuple[Path, Path]:
+    """Write `out/stem.md` (title, blank line, lines) and `out/stem.json` (record)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    md, js = out / f"{stem}.md", out / f"{stem}.json"
+    md.write_text("\n".join([title, "", *lines]) + "\n")
+    js.write_text(json.dumps(record, indent=2) + "\n")
+    return md, js
+
+
+def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
+    """Save a matplotlib figure (tight layout) and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return Path(path)
