@@ -278,6 +278,7 @@ def main() -> None:
             row["note"] = "no window of this length fits the room"
             rows.append(row)
             print(f"{seq.name}: {row['note']}", flush=True)
+            report(rows, args, time.perf_counter() - t_all, len(seqs))
             continue
         folder, row["synth_s"] = synthesize(seq, gt, start, cache / seq.name)
         metrics, row["track_s"] = track(seq, folder, cache / "runs" / seq.name, args.timeout)
@@ -310,10 +311,17 @@ def main() -> None:
             f"{row['track_s']:.0f} s {row['note']}",
             flush=True,
         )
-    wall = time.perf_counter() - t_all
+        report(rows, args, time.perf_counter() - t_all, len(seqs))
+    report(rows, args, time.perf_counter() - t_all, len(seqs))
+    print("\n".join(markdown_table(rows, COLUMNS)))
+
+
+def report(rows: list[dict], args: argparse.Namespace, wall: float, total: int) -> None:
+    """(Re)write the table, the JSON record and the plot with the rows so far."""
     out = Path(args.out)
     title = (
-        f"Tracking benchmark: the synthetic room on real trajectories ({len(rows)} sequences, "
+        f"Tracking benchmark: the synthetic room on real trajectories ({len(rows)} of {total} "
+        "sequences, "
         f"{'quick' if args.quick else 'selected' if args.only else 'full'} set, "
         f"{wall / 60:.1f} min on {os.cpu_count()} CPU cores)"
     )
@@ -321,7 +329,6 @@ def main() -> None:
         out, "bench_tracking", title, markdown_table(rows, COLUMNS), {"rows": rows, "wall_s": wall}
     )
     plot(rows, out / "bench_tracking.png")
-    print("\n".join(markdown_table(rows, COLUMNS)))
 
 
 if __name__ == "__main__":
