@@ -1,7 +1,7 @@
 """Dense BA benchmark: ms per Gauss-Newton iteration of `tracking.ba` vs scipy least_squares.
 
-Problem generator (perf_peers.md §3): N keyframes on a gentle trajectory, inverse depth 48×64 per
-keyframe, E directed edges (temporal neighbours within ±2 first, then random pairs within ±8), targets =
+Problem generator: N keyframes on a gentle trajectory, inverse depth 48×64 per keyframe, E
+directed edges (temporal neighbours within ±2 first, then random pairs within ±8), targets =
 reprojection at the true state + N(0, 0.5 px), weights U[0.2, 1], initial poses perturbed by
 0.02 rad / 0.02 m, first two poses fixed, disparities perturbed 5 %.
 
@@ -80,30 +80,16 @@ def make_problem(n: int, e: int, seed: int = 0) -> dict:
 
 
 def bench_jax(prob: dict, iters: int, max_degree: int) -> tuple[float, float, float, float]:
-    args = [
-        prob[k]
-        for k in (
-            "poses",
-            "disps",
-            "intrinsics",
-            "ii",
-            "jj",
-            "target",
-            "weight",
-            "eta",
-            "valid",
-            "fixed",
-        )
-    ]
+    problem = ba.Problem(**prob)
     lm, ep = jnp.float32(1e-4), jnp.float32(1e-4)
     t0 = time.perf_counter()
-    out = ba.ba(*args, lm, ep, iters=iters, max_degree=max_degree)
+    out = ba.ba(problem, lm, ep, iters=iters, max_degree=max_degree)
     jax.block_until_ready(out)
     compile_s = time.perf_counter() - t0
     best = onp.inf
     for _ in range(3):
         t0 = time.perf_counter()
-        out = jax.block_until_ready(ba.ba(*args, lm, ep, iters=iters, max_degree=max_degree))
+        out = jax.block_until_ready(ba.ba(problem, lm, ep, iters=iters, max_degree=max_degree))
         best = min(best, time.perf_counter() - t0)
     cost = onp.asarray(out[2]["cost"])
     overflow = int(out[2]["edge_overflow"])

@@ -168,16 +168,24 @@ def ba_loss(target, prob, gauss, rintr, ref, iters: int = 3):
     """Rendering loss of the BA-refined pose of keyframe 2 against the reference image."""
     from igslam_jax.geometry import lie
     from igslam_jax.mapping.render import render
-    from igslam_jax.tracking.ba import ba, gauge_mask
+    from igslam_jax.tracking.ba import Problem, ba, gauge_mask
 
     n = prob["poses"].shape[0]
     lm = jnp.asarray(1e-4, target.dtype)
     ep = jnp.asarray(0.1, target.dtype)
-    poses, _, _ = ba(
-        prob["poses"], prob["disps"], prob["intr"], prob["ii"], prob["jj"], target,
-        prob["weight"], prob["eta"], jnp.ones(prob["ii"].shape, bool), gauge_mask(n, 1), lm, ep,
-        iters=iters,
-    )  # fmt: skip
+    problem = Problem(
+        poses=prob["poses"],
+        disps=prob["disps"],
+        intrinsics=prob["intr"],
+        ii=prob["ii"],
+        jj=prob["jj"],
+        target=target,
+        weight=prob["weight"],
+        eta=prob["eta"],
+        valid=jnp.ones(prob["ii"].shape, bool),
+        fixed=gauge_mask(n, 1),
+    )
+    poses, _, _ = ba(problem, lm, ep, iters=iters)
     img = render(gauss, lie.as_matrix(poses[2]), rintr, width=32, height=24, k_tile=64).colors
     return jnp.mean((img - ref) ** 2)
 

@@ -1,9 +1,6 @@
 """Dense bundle adjustment: Schur-complement Gauss-Newton over poses and inverse depths.
 
-Specs: tracking.md §5 (residuals, Jacobians, linear system, Schur complement, damping, solve,
-retraction, constants, motion-only BA).
-
-Problem layout (static shapes, N keyframe slots, E edge slots, P = h·w pixels):
+Problem layout (static shapes, N keyframe slots, E edge slots, P = h·w pixels; see `Problem`):
 
 * poses (N, 7) world→camera `wxyz_xyz`, optimised where `fixed` is False (the gauge poses are
   held exactly: their rows and columns of the reduced system are replaced by the identity);
@@ -35,10 +32,40 @@ import jax.numpy as jnp
 from igslam_jax.geometry import lie, projective
 from igslam_jax.geometry.camera import pixel_grid, unproject
 
-MIN_DEPTH = 0.25  # CUDA BA validity (tracking.md §4); the GRU-side reprojection uses 0.2
+MIN_DEPTH = 0.25  # validity depth of DROID's CUDA BA; the GRU-side reprojection uses 0.2
 WEIGHT_SCALE = 1e-3  # W_e(p) = 0.001 · diag(w)
 MIN_DISP = 1e-3  # clamp after every GN step
 RCOND_TOL = 1e-10  # diagonal ratio of the undamped reduced system below which we flag
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """One dense BA problem: the current estimate, the edges and their targets, the gauge.
+
+    Shapes (N keyframe slots, E edge slots, BA grid h × w):
+        poses: (N, 7) world→camera `wxyz_xyz`.
+        disps: (N, h, w) inverse depths.
+        intrinsics: (4,) fx, fy, cx, cy at (h, w).
+        ii, jj: (E,) int32 edge source / target slots; out-of-range slots make an edge invalid.
+        target: (E, h, w, 2) target pixel coordinates in frame jj.
+        weight: (E, h, w, 2) confidences in [0, 1] (BA uses 0.001·weight).
+        eta: (N, h, w) depth damping added to the depth diagonal (GO/IG-SLAM:
+            0.2·damping + 1e-7).
+        valid: (E,) bool edge mask; invalid edges are inert.
+        fixed: (N,) bool gauge poses (never move); see `gauge_mask`.
+    """
+
+    poses: jax.Array
+    disps: jax.Array
+    intrinsics: jax.Array
+    ii: jax.Array
+    jj: jax.Array
+    target: jax.Array
+    weight: jax.Array
+    eta: jax.Array
+    valid: jax.Array
+    fixed: jax.Array
 
 
 @jax.tree_util.register_dataclass
@@ -86,32 +113,17 @@ def _edge_slots(ii: jax.Array, valid: jax.Array, max_degree: int) -> tuple[jax.A
     return slot, valid & (slot < max_degree)
 
 
-def linearize(
-    poses: jax.Array,
-    disps: jax.Array,
-    intrinsics: jax.Array,
-    ii: jax.Array,
-    jj: jax.Array,
-    target: jax.Array,
-    weight: jax.Array,
-    eta: jax.Array,
-    valid: jax.Array,
-    *,
-    max_degree: int = 8,
-) -> Linearization:
-    """Assemble the BA normal equations at the current estimate (tracking.md §5.2-5.4).
+def linearize(problem: Problem, *, max_degree: int = 8) -> Linearization:
+    """Assemble the BA normal equations at the current estimate: residuals, weights and the
+    analytic Jacobians of every valid edge, summed into the per-source block layout.
 
     Args:
-        poses: (N, 7) world→camera.
-        disps: (N, h, w) inverse depth.
-        intrinsics: (4,) fx, fy, cx, cy at the BA resolution.
-        ii, jj: (E,) int source / target slots; out-of-range slots make an edge invalid.
-        target: (E, h, w, 2) target coordinates in frame jj.
-        weight: (E, h, w, 2) confidences in [0, 1].
-        eta: (N, h, w) depth damping (added to C).
-        valid: (E,) bool edge mask.
+        problem: the BA problem (`fixed` is not read: the gauge enters in `reduced_system`).
         max_degree: static number of edge blocks per source frame.
     """
+    poses, disps, intrinsics = problem.poses, problem.disps, problem.intrinsics
+    ii, jj, target, weight = problem.ii, problem.jj, problem.target, problem.weight
+    eta, valid = problem.eta, problem.valid
     n, h, w_ = disps.shape
     p = h * w_
     e = ii.shape[0]
@@ -138,7 +150,7 @@ def linearize(
     Cz = W[:, 0] * Jz[:, 0] ** 2 + W[:, 1] * Jz[:, 1] ** 2  # (E, P)
     wz = W[:, 0] * Jz[:, 0] * r[:, 0] + W[:, 1] * Jz[:, 1] * r[:, 1]  # (E, P)
 
-    # source-pose terms from Ji = -Jj·Ad(G_ij) (exact, tracking.md §5.3)
+    # source-pose terms from Ji = -Jj·Ad(G_ij) (exact: Ad maps target-pose tangents to source)
     Ad = lie.adjoint(rel)  # (E, 6, 6)
     AdT = Ad.transpose(0, 2, 1)
     HjjAd = jnp.matmul(Hjj, Ad)
@@ -239,7 +251,7 @@ def _dense(blocks: jax.Array) -> jax.Array:
 def reduced_system(
     lin: Linearization, free: jax.Array, *, motion_only: bool = False
 ) -> tuple[jax.Array, jax.Array]:
-    """Reduced camera system S ξ = b with the depths eliminated (tracking.md §5.5 steps 1-2).
+    """Reduced camera system S ξ = b with the depths eliminated (Schur complement on C).
 
     Rows and columns of fixed poses are zero (the caller puts the identity there).
 
@@ -279,7 +291,7 @@ def solve_step(
     motion_only: bool = False,
     backsub_quirk: bool = False,
 ) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
-    """One damped GN step from the normal equations (tracking.md §5.5 steps 3-5, §5.7).
+    """One damped GN step: Cholesky solve of the reduced system, depth back-substitution.
 
     Args:
         lin: normal equations.
@@ -328,16 +340,7 @@ def solve_step(
 
 
 def ba_step(
-    poses: jax.Array,
-    disps: jax.Array,
-    intrinsics: jax.Array,
-    ii: jax.Array,
-    jj: jax.Array,
-    target: jax.Array,
-    weight: jax.Array,
-    eta: jax.Array,
-    valid: jax.Array,
-    fixed: jax.Array,
+    problem: Problem,
     lm: jax.Array,
     ep: jax.Array,
     *,
@@ -347,14 +350,13 @@ def ba_step(
 ) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
     """One Gauss-Newton iteration: linearise, Schur solve, left retraction, clamp.
 
-    Shapes as in `ba`. Returns updated poses (N, 7), disps (N, h, w) and metrics
+    Arguments as in `ba`. Returns updated poses (N, 7), disps (N, h, w) and metrics
     (`cost` before the step, `chol_ok`, `rcond`, `ill_conditioned`, `edge_overflow`).
     """
+    poses, disps = problem.poses, problem.disps
     n, h, w_ = disps.shape
-    lin = linearize(
-        poses, disps, intrinsics, ii, jj, target, weight, eta, valid, max_degree=max_degree
-    )
-    free = ~fixed
+    lin = linearize(problem, max_degree=max_degree)
+    free = ~problem.fixed
     xi, delta, metrics = solve_step(
         lin, free, lm, ep, motion_only=motion_only, backsub_quirk=backsub_quirk
     )
@@ -366,16 +368,7 @@ def ba_step(
 
 @functools.partial(jax.jit, static_argnames=("iters", "max_degree", "motion_only", "backsub_quirk"))
 def ba(
-    poses: jax.Array,
-    disps: jax.Array,
-    intrinsics: jax.Array,
-    ii: jax.Array,
-    jj: jax.Array,
-    target: jax.Array,
-    weight: jax.Array,
-    eta: jax.Array,
-    valid: jax.Array,
-    fixed: jax.Array,
+    problem: Problem,
     lm: jax.Array,
     ep: jax.Array,
     *,
@@ -384,18 +377,11 @@ def ba(
     motion_only: bool = False,
     backsub_quirk: bool = False,
 ) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
-    """Dense BA: `iters` Gauss-Newton iterations in a `lax.scan` (tracking.md §5).
+    """Dense BA: `iters` Gauss-Newton iterations in a `lax.scan`, starting at `problem.poses`
+    and `problem.disps` (edges, targets, weights and damping stay fixed).
 
     Args:
-        poses: (N, 7) world→camera `wxyz_xyz`.
-        disps: (N, h, w) inverse depths.
-        intrinsics: (4,) fx, fy, cx, cy at (h, w).
-        ii, jj: (E,) int32 edge source / target slots.
-        target: (E, h, w, 2) target pixel coordinates in frame jj.
-        weight: (E, h, w, 2) confidences (BA uses 0.001·weight).
-        eta: (N, h, w) depth damping (GO/IG-SLAM: 0.2·damping + 1e-7).
-        valid: (E,) bool edge mask; invalid edges are inert.
-        fixed: (N,) bool gauge poses (never move); see `gauge_mask`.
+        problem: the BA problem (shapes in `Problem`).
         lm, ep: () traced damping (`Hyper.ba_lm`, `Hyper.ba_ep`).
         iters: static GN iterations.
         max_degree: static edge blocks per source frame (overflow counted, see module doc).
@@ -411,12 +397,16 @@ def ba(
     def body(carry, _):
         p, d = carry
         p, d, m = ba_step(
-            p, d, intrinsics, ii, jj, target, weight, eta, valid, fixed, lm, ep,
-            max_degree=max_degree, motion_only=motion_only, backsub_quirk=backsub_quirk,
-        )  # fmt: skip
+            dataclasses.replace(problem, poses=p, disps=d),
+            lm,
+            ep,
+            max_degree=max_degree,
+            motion_only=motion_only,
+            backsub_quirk=backsub_quirk,
+        )
         return (p, d), m
 
-    (poses, disps), m = jax.lax.scan(body, (poses, disps), None, length=iters)
+    (poses, disps), m = jax.lax.scan(body, (problem.poses, problem.disps), None, length=iters)
     metrics = dict(
         cost=m["cost"],
         rcond=m["rcond"],

@@ -1,4 +1,4 @@
-"""Marginal depth and pose covariances from the Schur-complemented BA Hessian (tracking.md §8).
+"""Marginal depth and pose covariances from the Schur-complemented BA Hessian.
 
 The information matrix at the current estimate is `Λ = [[A, E], [Eᵀ, C]]` (the BA normal
 equations of `ba.linearize`: GRU weights, `eta` inside C, no LM damping). With the fixed gauge
@@ -7,9 +7,9 @@ poses removed and an optional isotropic pose prior `ep` (added to A, hence to S)
 * pose covariance `Σ_G = S⁻¹`, `S = A + ep·I − E C⁻¹ Eᵀ` (dense 6N×6N Cholesky);
 * inverse-depth variance `σ²_d(k, p) = Q + Q² · e_{kp}ᵀ Σ_G e_{kp}` with `Q = 1/C` and `e_{kp}` the
   column of E for depth pixel (k, p) — the diagonal of `(C − Eᵀ A⁻¹ E)⁻¹` by Woodbury, written
-  with the true E blocks, w2c linearisation and `L⁻ᵀ` (the three errors of the official code,
-  §8.3, are not reproduced);
-* depth variance by first-order propagation of z = 1/d: `σ²_z = σ²_d / d⁴` (§8.4).
+  with the true E blocks, the world→camera linearisation and `L⁻ᵀ` (the official IG-SLAM code
+  gets these three wrong; its errors are not reproduced);
+* depth variance by first-order propagation of z = 1/d: `σ²_z = σ²_d / d⁴`.
 
 E is never formed densely: each column has nonzeros only in the D+1 per-source blocks of
 `Linearization.B`, so the quadratic form gathers (D+1)² 6×6 blocks of Σ_G per source frame.
@@ -45,34 +45,18 @@ class Covariance:
     ok: jax.Array
 
 
-def covariance(
-    poses: jax.Array,
-    disps: jax.Array,
-    intrinsics: jax.Array,
-    ii: jax.Array,
-    jj: jax.Array,
-    target: jax.Array,
-    weight: jax.Array,
-    eta: jax.Array,
-    valid: jax.Array,
-    fixed: jax.Array,
-    ep: jax.Array = 0.0,
-    *,
-    max_degree: int = 8,
-) -> Covariance:
-    """Marginal variances of the BA problem (arguments as `ba.ba`).
+def covariance(problem: ba.Problem, ep: jax.Array = 0.0, *, max_degree: int = 8) -> Covariance:
+    """Marginal variances of a BA problem at its current estimate.
 
     Args:
-        poses: (N, 7); disps: (N, h, w); intrinsics: (4,); ii, jj: (E,); target, weight:
-            (E, h, w, 2); eta: (N, h, w); valid: (E,) bool; fixed: (N,) bool gauge poses.
+        problem: the BA problem (shapes in `ba.Problem`); `fixed` poses are the gauge.
         ep: () pose prior added to the diagonal of A (0: the gauge is held by `fixed` only).
         max_degree: static, as in `ba.linearize`.
     """
+    disps = problem.disps
     n, h, w = disps.shape
-    lin = ba.linearize(
-        poses, disps, intrinsics, ii, jj, target, weight, eta, valid, max_degree=max_degree
-    )
-    free = ~fixed
+    lin = ba.linearize(problem, max_degree=max_degree)
+    free = ~problem.fixed
     free6 = jnp.repeat(free, 6)
     S, _ = ba.reduced_system(lin, free)
     S = S + jnp.diag(jnp.where(free6, ep, 1.0))

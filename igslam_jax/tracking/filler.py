@@ -1,4 +1,4 @@
-"""Trajectory filler: poses of the non-keyframes after tracking (specs/tracking.md §5.7, §7.6).
+"""Trajectory filler: poses of the non-keyframes after tracking, as DROID's `PoseTrajectoryFiller`.
 
 For every frame t with bracketing keyframes k0 (last keyframe at or before t) and k1 (first
 after t; k0 when t is past the last keyframe):
@@ -87,10 +87,10 @@ def fill_frame(
             forward_backward=tc.matcher_fb, robust_k=tc.robust_k,
         )  # fmt: skip
         target = coords1 + out.delta
-        poses, _, _ = ba.ba(
-            poses, disps, kf.intrinsics, ii, jj, target, out.weight, eta, valid, fixed,
-            hyper.ba_lm, hyper.ba_ep, iters=tc.ba_iters, motion_only=True,
-        )  # fmt: skip
+        problem = ba.Problem(
+            poses, disps, kf.intrinsics, ii, jj, target, out.weight, eta, valid, fixed
+        )
+        poses, _, _ = ba.ba(problem, hyper.ba_lm, hyper.ba_ep, iters=tc.ba_iters, motion_only=True)
         return (poses, out.net, target), None
 
     (poses, _, _), _ = jax.lax.scan(body, (poses, net, target), None, length=tc.filler_iters)

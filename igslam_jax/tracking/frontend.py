@@ -346,11 +346,18 @@ def update(
     a4 = act[:, None, None, None]
     is_src = jnp.zeros((nw,), bool).at[li[sel]].max(sel_ok)
     damping = jnp.where(is_src[:, None, None], out.eta, _slice(kf.damping, s0, nw))
+    eta = ETA_SCALE * damping + ETA_EPS
+    problem = ba.Problem(
+        poses, disps, kf.intrinsics, li, lj, target, weight, eta, use, _fixed(slots, count, cfg)
+    )
     poses, disps, m = ba.ba(
-        poses, disps, kf.intrinsics, li, lj, target, weight, ETA_SCALE * damping + ETA_EPS, use,
-        _fixed(slots, count, cfg), hyper.ba_lm, hyper.ba_ep, iters=tc.ba_iters,
-        max_degree=MAX_DEGREE, backsub_quirk=tc.backsub_quirk,
-    )  # fmt: skip
+        problem,
+        hyper.ba_lm,
+        hyper.ba_ep,
+        iters=tc.ba_iters,
+        max_degree=MAX_DEGREE,
+        backsub_quirk=tc.backsub_quirk,
+    )
     kf = _replace(
         kf,
         poses=_unslice(kf.poses, poses, s0),
@@ -390,12 +397,19 @@ def refresh_maps(state: TrackerState, upmask: jax.Array, *, cfg: SlamConfig) -> 
     if tc.covariance:
         e = state.edges
         use = _in_window(e, s0, count)
-        c = covariance.covariance(
-            _slice(kf.poses, s0, nw), disps, kf.intrinsics,
-            jnp.where(use, e.ii - s0, 0), jnp.where(use, e.jj - s0, 0), e.target, e.weight,
-            ETA_SCALE * _slice(kf.damping, s0, nw) + ETA_EPS, use, _fixed(slots, count, cfg),
-            max_degree=MAX_DEGREE,
-        )  # fmt: skip
+        problem = ba.Problem(
+            poses=_slice(kf.poses, s0, nw),
+            disps=disps,
+            intrinsics=kf.intrinsics,
+            ii=jnp.where(use, e.ii - s0, 0),
+            jj=jnp.where(use, e.jj - s0, 0),
+            target=e.target,
+            weight=e.weight,
+            eta=ETA_SCALE * _slice(kf.damping, s0, nw) + ETA_EPS,
+            valid=use,
+            fixed=_fixed(slots, count, cfg),
+        )
+        c = covariance.covariance(problem, max_degree=MAX_DEGREE)
         fresh = c.ok & in_win[:, None, None] & jnp.isfinite(c.depth_var)
         cov = jnp.where(fresh, c.depth_var, cov)
     keep = in_win[:, None, None]
@@ -703,11 +717,16 @@ def global_ba(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
         weight = jnp.where(v4, out.weight, weight)
         is_src = jnp.zeros((n,), bool).at[ii].max(valid)
         damping = jnp.where(is_src[:, None, None], out.eta, damping)
+        eta = ETA_SCALE * damping + ETA_EPS
+        problem = ba.Problem(poses, disps, kf.intrinsics, ii, jj, target, weight, eta, valid, fixed)
         poses, disps, m = ba.ba(
-            poses, disps, kf.intrinsics, ii, jj, target, weight, ETA_SCALE * damping + ETA_EPS,
-            valid, fixed, hyper.global_lm, hyper.global_ep, iters=tc.ba_iters,
-            max_degree=MAX_DEGREE, backsub_quirk=tc.backsub_quirk,
-        )  # fmt: skip
+            problem,
+            hyper.global_lm,
+            hyper.global_ep,
+            iters=tc.ba_iters,
+            max_degree=MAX_DEGREE,
+            backsub_quirk=tc.backsub_quirk,
+        )
         return (poses, disps, damping, target, weight, out.net), (m["ill_conditioned"], out.upmask)
 
     init = (kf.poses, kf.disps, kf.damping, target, weight, net)

@@ -20,19 +20,20 @@ _linearize = jax.jit(ba.linearize, static_argnames="max_degree")
 _solve_step = jax.jit(ba.solve_step, static_argnames=("motion_only", "backsub_quirk"))
 
 
-def _args(prob, poses, disps, valid=None):
+def _problem(prob, poses, disps, fixed, valid=None):
     e = prob["ii"].shape[0]
     valid = jnp.ones(e, bool) if valid is None else valid
-    return (
-        poses,
-        disps,
-        prob["intrinsics"],
-        prob["ii"],
-        prob["jj"],
-        prob["target"],
-        prob["weight"],
-        prob["eta"],
-        valid,
+    return ba.Problem(
+        poses=poses,
+        disps=disps,
+        intrinsics=prob["intrinsics"],
+        ii=prob["ii"],
+        jj=prob["jj"],
+        target=prob["target"],
+        weight=prob["weight"],
+        eta=prob["eta"],
+        valid=valid,
+        fixed=fixed,
     )
 
 
@@ -69,7 +70,7 @@ def test_schur_step_equals_dense_normal_equations(x64, quirk):
     poses, disps = perturb(prob, n_fixed=1)
     fixed = ba.gauge_mask(4, 1)
     lm, ep = 1e-3, 1e-2
-    lin = _linearize(*_args(prob, poses, disps), max_degree=3)
+    lin = _linearize(_problem(prob, poses, disps, fixed), max_degree=3)
     xi, delta, m = _solve_step(lin, ~fixed, lm, ep, backsub_quirk=quirk)
     xr, dr = _dense_step(prob, poses, disps, fixed, lm, ep, quirk=quirk)
     assert bool(m["chol_ok"]) and not bool(m["ill_conditioned"])
@@ -83,7 +84,7 @@ def test_motion_only_equals_dense(x64):
     prob = make_problem(n=3, h=5, w=6)
     poses, disps = perturb(prob, n_fixed=1)
     fixed = ba.gauge_mask(3, 1)
-    lin = _linearize(*_args(prob, poses, disps))
+    lin = _linearize(_problem(prob, poses, disps, fixed))
     xi, delta, _ = _solve_step(lin, ~fixed, 1e-4, 0.1, motion_only=True)
     xr, _ = _dense_step(prob, poses, disps, fixed, 1e-4, 0.1, motion_only=True)
     onp.testing.assert_allclose(xi[1:].reshape(-1), xr, atol=1e-8 * float(jnp.abs(xr).max()))
@@ -99,7 +100,7 @@ def test_converges_to_ground_truth_and_gauge_is_held(x64):
     poses0, disps0 = perturb(prob, rot=0.05, trans=0.05, disp=0.1, n_fixed=2)
     fixed = ba.gauge_mask(4, 2)
     assert _pose_error(poses0, prob["poses"]) > 1e-2
-    poses, disps, m = ba.ba(*_args(prob, poses0, disps0), fixed, 1e-6, 1e-9, iters=12)
+    poses, disps, m = ba.ba(_problem(prob, poses0, disps0, fixed), 1e-6, 1e-9, iters=12)
     assert _pose_error(poses, prob["poses"]) < 1e-4
     onp.testing.assert_allclose(disps, prob["disps"], rtol=1e-4)
     assert onp.array_equal(onp.asarray(poses[:2]), onp.asarray(poses0[:2]))  # bit-identical
@@ -131,26 +132,20 @@ def test_invalid_edges_change_no_output_bit(x64):
     outs = []
     for seed in (10, 11):
         p, valid = padded(seed)
-        outs.append(ba.ba(*_args(p, poses0, disps0, valid), fixed, 1e-4, 1e-3, iters=3))
+        outs.append(ba.ba(_problem(p, poses0, disps0, fixed, valid), 1e-4, 1e-3, iters=3))
     for a, b in zip(jax.tree.leaves(outs[0]), jax.tree.leaves(outs[1]), strict=True):
         assert onp.array_equal(onp.asarray(a), onp.asarray(b))
     chex.assert_tree_all_finite(outs[0])
     # and the same as the problem without the padding (tight: summation order may differ)
-    ref = ba.ba(*_args(prob, poses0, disps0), fixed, 1e-4, 1e-3, iters=3)
+    ref = ba.ba(_problem(prob, poses0, disps0, fixed), 1e-4, 1e-3, iters=3)
     onp.testing.assert_allclose(outs[0][0], ref[0], rtol=0, atol=1e-12)
     onp.testing.assert_allclose(outs[0][1], ref[1], rtol=0, atol=1e-12)
 
 
 def test_edge_overflow_is_reported(x64):
     prob = make_problem(n=4, h=4, w=5)
-    out = ba.ba(
-        *_args(prob, prob["poses"], prob["disps"]),
-        ba.gauge_mask(4, 1),
-        1e-4,
-        0.1,
-        iters=1,
-        max_degree=2,
-    )
+    problem = _problem(prob, prob["poses"], prob["disps"], ba.gauge_mask(4, 1))
+    out = ba.ba(problem, 1e-4, 0.1, iters=1, max_degree=2)
     assert int(out[2]["edge_overflow"]) == 4  # each of 4 sources has 3 all-pairs edges
 
 
@@ -158,20 +153,8 @@ def _unrolled(prob, poses0, disps0, fixed, iters):
     def f(target, weight):
         p, d = poses0, disps0
         for _ in range(iters):
-            p, d, _ = ba.ba_step(
-                p,
-                d,
-                prob["intrinsics"],
-                prob["ii"],
-                prob["jj"],
-                target,
-                weight,
-                prob["eta"],
-                jnp.ones(prob["ii"].shape[0], bool),
-                fixed,
-                1e-4,
-                1e-3,
-            )
+            problem = _problem(dict(prob, target=target, weight=weight), p, d, fixed)
+            p, d, _ = ba.ba_step(problem, 1e-4, 1e-3)
         return jnp.concatenate([lie.log(p).reshape(-1), d.reshape(-1)])
 
     return jax.jit(f)
@@ -195,7 +178,7 @@ def test_grad_of_pose_error_through_four_iterations_matches_fd(x64):
 
     def loss(target):
         p, _, _ = ba.ba(
-            *_args(dict(prob, target=target), poses0, disps0), fixed, 1e-4, 1e-3, iters=4
+            _problem(dict(prob, target=target), poses0, disps0, fixed), 1e-4, 1e-3, iters=4
         )
         return jnp.sum(lie.log(lie.compose(p, lie.inverse(gt))) ** 2)
 
@@ -221,20 +204,8 @@ def test_jit_compiles_once_while_edge_set_changes():
         ii = jnp.asarray(rng.integers(0, 4, e), jnp.int32)
         jj = jnp.asarray((onp.asarray(ii) + rng.integers(1, 4, e)) % 4, jnp.int32)
         valid = jnp.asarray(rng.uniform(size=e) < 0.7)
-        poses, disps, m = step(
-            poses,
-            disps,
-            prob["intrinsics"],
-            ii,
-            jj,
-            prob["target"],
-            prob["weight"],
-            prob["eta"],
-            valid,
-            fixed,
-            jnp.float32(1e-4),
-            jnp.float32(0.1 + k),
-        )
+        problem = _problem(dict(prob, ii=ii, jj=jj), poses, disps, fixed, valid)
+        poses, disps, m = step(problem, jnp.float32(1e-4), jnp.float32(0.1 + k))
     assert step._cache_size() == 1
     chex.assert_tree_all_finite((poses, disps))
 
@@ -258,6 +229,6 @@ def test_bad_input_is_finite_and_flagged(x64, case):
         prob["target"], prob["weight"] = prob["target"][:2], prob["weight"][:2]
         lm, ep = 0.0, 0.0
     fixed = jnp.array([True, False, True])  # only pose 1 free: nothing else is degenerate
-    out = ba.ba(*_args(prob, poses, disps), fixed, lm, ep, iters=2)
+    out = ba.ba(_problem(prob, poses, disps, fixed), lm, ep, iters=2)
     chex.assert_tree_all_finite(out[:2])
     assert bool(out[2]["ill_conditioned"])

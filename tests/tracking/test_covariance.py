@@ -28,11 +28,11 @@ def test_covariance_equals_inverse_of_full_hessian(x64, n_fixed, ep):
         prob["target"],
         prob["weight"],
         prob["eta"],
-        jnp.ones(prob["ii"].shape[0], bool),
-        fixed,
     )
-    cov = _covariance(*args, ep, max_degree=3)
-    H, _, m = dense_normal_equations(*args[:8], fixed)
+    cov = _covariance(
+        ba.Problem(*args, jnp.ones(prob["ii"].shape[0], bool), fixed), ep, max_degree=3
+    )
+    H, _, m = dense_normal_equations(*args, fixed)
     H = H.at[:m, :m].add(ep * jnp.eye(m))
     Hinv = jnp.linalg.inv(H)
     ref_disp = jnp.diag(Hinv)[m:].reshape(disps.shape)
