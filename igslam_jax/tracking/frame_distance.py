@@ -1,4 +1,4 @@
-"""Flow-magnitude distance between keyframes (DROID `frame_distance_kernel`, tracking.md §6.4).
+"""Flow-magnitude distance between keyframes (DROID `frame_distance_kernel`).
 
 For an ordered pair (i → j): `f_full(p)` is the flow of pixel p under the full relative pose
 G_ij = G_j·G_i⁻¹, `f_trans(p)` the flow with the rotation removed (the point moved by d_i·t_ij
@@ -6,10 +6,13 @@ only). With `v_*` the masks of homogeneous depth Z_j > MIN_DEPTH,
 
     dist(i → j) = Σ_p [β f_full v_full + (1 − β) f_trans v_trans] / Σ_p [β v_full + (1 − β) v_trans],
 
-and 1000 when the valid fraction (the denominator over h·w) is below 0.75.
+and 1000 when the valid fraction (the denominator over h·w) is below 0.75. It decides which
+keyframe pairs get edges and whether a new keyframe is redundant.
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -60,6 +63,28 @@ def frame_distance(
     den = jnp.sum(beta * v_full + (1 - beta) * v_trans, axis=(1, 2))
     ok = den >= MIN_VALID_FRACTION * h * w
     return jnp.where(ok, num / jnp.where(ok, den, 1.0), FAR)
+
+
+def bidirectional_distance(
+    poses: jax.Array,
+    disps: jax.Array,
+    intrinsics: jax.Array,
+    ii: jax.Array,
+    jj: jax.Array,
+    beta: float,
+) -> jax.Array:
+    """Bidirectional distance ½(dist(i→j) + dist(j→i)) of each pair (DROID `bidirectional=True`).
+
+    Args:
+        poses: (N, 7) world→camera; disps: (N, h, w); intrinsics: (4,) grid intrinsics.
+        ii, jj: (E,) int32 pairs.
+        beta: weight of the full flow (1 - beta on the translation-only flow).
+
+    Returns:
+        (E,) distances in grid px (1000 where under 75 % of the pixels are valid); no gradient.
+    """
+    one = functools.partial(frame_distance, poses, disps, intrinsics, beta=beta)
+    return jax.lax.stop_gradient(0.5 * (one(ii, jj) + one(jj, ii)))
 
 
 def distance_matrix(

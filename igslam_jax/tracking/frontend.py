@@ -1,4 +1,4 @@
-"""DROID/IG-SLAM frontend with static shapes (specs/tracking.md §6.2-6.8, §5.6).
+"""DROID/IG-SLAM frontend policy with static shapes: when edges are built, updated and retired.
 
 Keyframes live in slots 0..count-1 in temporal order. Every operation works on a fixed-size
 window of NW = `frontend_window + WINDOW_MARGIN` consecutive slots ending at the newest keyframe
@@ -15,11 +15,12 @@ whole run:
   edges with ii < warmup - 4) or, for each later keyframe, the per-keyframe step (retire old
   edges, proximity edges from the 5 newest keyframes into the window, `iters1` updates,
   redundancy test of the second-newest keyframe: removed, or `iters2` more updates); both end
-  with the depth covariance and upsampling of the window. One loop, one `update` call site.
-* `global_ba`: BA over every keyframe on the flow-distance graph (`global_graph`).
+  with the depth covariance and upsampling of the window (`refresh_maps`). One loop, one
+  `update` call site.
+* `insert_keyframe` / `remove_keyframe`: the keyframe buffer's slot bookkeeping.
+* `global_ba`: BA over every keyframe on the flow-distance graph (`graph.global_edges`).
 
-Edge-list building (§6.5) replaces variable-length lists by a fixed candidate table with masks
-and a greedy `fori_loop`; the edge buffer holds active and inactive edges with flags (§6.1).
+The edge buffer and its edge-list builders are in `graph`.
 """
 
 from __future__ import annotations
@@ -33,12 +34,20 @@ import jax.numpy as jnp
 
 from igslam_jax.config import Hyper, SlamConfig
 from igslam_jax.geometry import projective
-from igslam_jax.tracking import ba, covariance, global_graph, operator
-from igslam_jax.tracking import frame_distance as fd
-from igslam_jax.tracking.state import EdgeBuffer, KeyframeBuffer, TrackerState
+from igslam_jax.tracking import ba, covariance, operator
+from igslam_jax.tracking.frame_distance import bidirectional_distance
+from igslam_jax.tracking.graph import (
+    EdgeBuffer,
+    add_edges,
+    clear_edges,
+    global_edges,
+    proximity_edges,
+    retire_edges,
+)
+from igslam_jax.tracking.state import KeyframeBuffer, TrackerState
 
 WINDOW_MARGIN = 4  # fixed slots below the optimised window (DROID: inactive edges >= t0 - 3)
-NEW_SOURCES = 5  # proximity-edge sources: the newest keyframes (§6.8 step 2)
+NEW_SOURCES = 5  # proximity-edge sources of a new keyframe's step: the newest keyframes
 MAX_DEGREE = 24  # BA edge blocks per source frame (overflow is counted)
 ETA_SCALE, ETA_EPS = 0.2, 1e-7  # BA depth damping 0.2·damping + 1e-7 (GO/IG-SLAM)
 
@@ -54,244 +63,7 @@ def edge_capacity(cfg: SlamConfig) -> int:
 
 
 # ----------------------------------------------------------------------------------------------
-# Frame distance (§6.4)
-
-
-def frame_distance(
-    poses: jax.Array,
-    disps: jax.Array,
-    intrinsics: jax.Array,
-    ii: jax.Array,
-    jj: jax.Array,
-    beta: float,
-) -> jax.Array:
-    """Bidirectional flow distance ½(dist(i→j) + dist(j→i)) (§6.4, DROID `bidirectional=True`).
-
-    Args:
-        poses: (N, 7) world→camera; disps: (N, h, w); intrinsics: (4,) grid intrinsics.
-        ii, jj: (E,) int32 pairs.
-        beta: weight of the full flow (1 - beta on the translation-only flow).
-
-    Returns:
-        (E,) distances in grid px (1000 where under 75 % of the pixels are valid); no gradient.
-    """
-    one = functools.partial(fd.frame_distance, poses, disps, intrinsics, beta=beta)
-    return jax.lax.stop_gradient(0.5 * (one(ii, jj) + one(jj, ii)))
-
-
-# ----------------------------------------------------------------------------------------------
-# Edge buffer operations (§6.2)
-
-
-def add_edges(
-    edges: EdgeBuffer,
-    net: jax.Array,
-    new_ii: jax.Array,
-    new_jj: jax.Array,
-    new_valid: jax.Array,
-    kf: KeyframeBuffer,
-    *,
-    max_active: int,
-) -> tuple[EdgeBuffer, jax.Array, jax.Array]:
-    """Insert new active edges into free slots (DROID `add_factors`).
-
-    Pairs already present (active or inactive) or repeated in the list are dropped. When more
-    than `max_active` edges would be active, the oldest active edges are retired to inactive.
-    Targets start at the current reprojection, weights at 0, the hidden state at `net[ii]` of
-    the source keyframe's features. When free slots run out, inactive edges of the oldest
-    keyframes are evicted; edges that still find no slot are dropped and counted.
-
-    Args:
-        edges: current buffer (E_MAX). net: (E_MAX, h, w, C_NET) hidden states.
-        new_ii, new_jj: (M,) int32 candidate pairs; new_valid: (M,) bool.
-        kf: keyframe buffer (poses, disps, features for the initial state).
-        max_active: static active-edge budget (`max_factors`).
-
-    Returns:
-        edges, net, and () int32 number of dropped edges (overflow).
-    """
-    m = new_ii.shape[0]
-    e_max = edges.ii.shape[0]
-    exists = jnp.any(
-        edges.valid[None, :]
-        & (edges.ii[None, :] == new_ii[:, None])
-        & (edges.jj[None, :] == new_jj[:, None]),
-        axis=1,
-    )
-    k = jnp.arange(m)
-    dup = jnp.any(
-        (new_ii[None, :] == new_ii[:, None])
-        & (new_jj[None, :] == new_jj[:, None])
-        & new_valid[None, :]
-        & (k[None, :] < k[:, None]),
-        axis=1,
-    )
-    keep = new_valid & ~exists & ~dup & (new_ii != new_jj)
-    n_new = jnp.sum(keep, dtype=jnp.int32)
-
-    # Retire the oldest active edges so that at most max_active remain after insertion.
-    n_active = jnp.sum(edges.active, dtype=jnp.int32)
-    excess = jnp.maximum(n_active + n_new - max_active, 0)
-    age_key = jnp.where(edges.active, edges.age, -1)
-    rank = jnp.argsort(jnp.argsort(-age_key, stable=True), stable=True)  # 0 = oldest active
-    retire = edges.active & (rank < excess)
-    edges = _replace(edges, active=edges.active & ~retire)
-
-    # Not enough free slots: evict inactive edges, oldest keyframes first.
-    n_free0 = jnp.sum(~edges.valid, dtype=jnp.int32)
-    need = jnp.maximum(n_new - n_free0, 0)
-    inactive = edges.valid & ~edges.active
-    old_key = jnp.where(inactive, jnp.minimum(edges.ii, edges.jj), jnp.iinfo(jnp.int32).max)
-    old_rank = jnp.argsort(jnp.argsort(old_key, stable=True), stable=True)
-    edges = clear_edges(edges, inactive & (old_rank < need))
-
-    # k-th kept new edge -> k-th free slot.
-    free = ~edges.valid
-    free_rank = jnp.cumsum(free) - 1
-    new_rank = jnp.cumsum(keep) - 1
-    n_free = jnp.sum(free, dtype=jnp.int32)
-    placed = keep & (new_rank < n_free)
-    # slot_of_rank[r] = index of the r-th free slot
-    slot_of_rank = (
-        jnp.zeros((e_max,), jnp.int32)
-        .at[jnp.where(free, free_rank, e_max)]
-        .set(jnp.arange(e_max, dtype=jnp.int32), mode="drop")
-    )
-    slot = jnp.where(placed, slot_of_rank[jnp.clip(new_rank, 0, e_max - 1)], e_max)
-
-    coords = projective.reproject(kf.poses, kf.disps, kf.intrinsics, new_ii, new_jj).coords
-    src_net = kf.features.net[new_ii]
-    edges = EdgeBuffer(
-        ii=edges.ii.at[slot].set(new_ii, mode="drop"),
-        jj=edges.jj.at[slot].set(new_jj, mode="drop"),
-        target=edges.target.at[slot].set(coords, mode="drop"),
-        weight=edges.weight.at[slot].set(0.0, mode="drop"),
-        age=edges.age.at[slot].set(0, mode="drop"),
-        active=edges.active.at[slot].set(True, mode="drop"),
-        valid=edges.valid.at[slot].set(True, mode="drop"),
-    )
-    net = net.at[slot].set(src_net.astype(net.dtype), mode="drop")
-    return edges, net, n_new - jnp.sum(placed, dtype=jnp.int32)
-
-
-def clear_edges(edges: EdgeBuffer, drop: jax.Array) -> EdgeBuffer:
-    """Free the slots where `drop` (E_MAX,) is True (filler: zeros)."""
-    keep = edges.valid & ~drop
-    z = lambda x: jnp.where(keep.reshape((-1,) + (1,) * (x.ndim - 1)), x, 0)  # noqa: E731
-    return EdgeBuffer(
-        ii=z(edges.ii),
-        jj=z(edges.jj),
-        target=z(edges.target),
-        weight=z(edges.weight),
-        age=z(edges.age),
-        active=edges.active & keep,
-        valid=keep,
-    )
-
-
-def retire_edges(edges: EdgeBuffer, retire: jax.Array) -> EdgeBuffer:
-    """Move active edges where `retire` (E_MAX,) to the inactive store."""
-    return _replace(edges, active=edges.active & ~retire)
-
-
-# ----------------------------------------------------------------------------------------------
-# Proximity edges (§6.5) and the global flow-distance graph (§7.2)
-
-
-def proximity_edges(
-    kf: KeyframeBuffer,
-    edges: EdgeBuffer,
-    src0: jax.Array,
-    tgt0: jax.Array,
-    budget: jax.Array,
-    *,
-    n_src: int,
-    n_tgt: int,
-    rad: int,
-    nms: int,
-    thresh: float,
-    beta: float,
-) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Candidate edge list of `add_proximity_factors` with box NMS (IG/GO-SLAM variant).
-
-    Sources i ∈ [src0, count) (at most n_src), targets j ∈ [tgt0, count) (at most n_tgt). Forced
-    local edges j ∈ [i - rad, i) in both directions, then greedy pairs with j <= i - rad in
-    ascending bidirectional distance, each added in both directions, skipping pairs within the
-    (2·nms+1)² box of an existing, forced or accepted edge and pairs farther than `thresh`,
-    until the list exceeds `budget` edges. Suppression is a padded (i, j) table updated with a
-    box `dynamic_update_slice` per accepted pair, so the greedy loop is O(n_src·n_tgt).
-
-    Args:
-        kf: keyframe buffer (poses, disps, intrinsics, count).
-        edges: existing edges (their boxes are suppressed).
-        src0, tgt0: () int32 first source / target slot (may be negative: clipped by validity).
-        budget: () int32 edge-list length at which the greedy stops (`max_factors`).
-        n_src, n_tgt, rad, nms: static sizes; thresh, beta: static distance parameters.
-
-    Returns:
-        ii, jj (M,) int32 and valid (M,) bool, M = 2·n_src·rad + 2·n_src·n_tgt.
-    """
-    count = kf.count
-    si = src0 + jnp.arange(n_src)
-    sj = tgt0 + jnp.arange(n_tgt)
-    src_ok = (si >= 0) & (si < count)
-    tgt_ok = (sj >= 0) & (sj < count)
-
-    fi = jnp.repeat(si, rad)
-    fj = fi - jnp.tile(jnp.arange(1, rad + 1), n_src)
-    f_ok = jnp.repeat(src_ok, rad) & (fj >= 0)
-
-    ci = jnp.repeat(si, n_tgt)
-    cj = jnp.tile(sj, n_src)
-    c_ok = jnp.repeat(src_ok, n_tgt) & jnp.tile(tgt_ok, n_src) & (cj <= ci - rad)
-    tj = jnp.clip(sj, 0)
-    d = jax.lax.map(  # one source row at a time keeps memory at n_tgt reprojections
-        lambda i: frame_distance(
-            kf.poses, kf.disps, kf.intrinsics, jnp.full_like(tj, jnp.clip(i, 0)), tj, beta
-        ),
-        si,
-    ).reshape(-1)
-    c_ok = c_ok & (d <= 100.0)
-
-    # suppression table, padded by nms on every side: cell (i - src0 + nms, j - tgt0 + nms)
-    box = jnp.ones((2 * nms + 1, 2 * nms + 1), bool)
-    table = jnp.zeros((n_src + 2 * nms, n_tgt + 2 * nms), bool)
-
-    def mark(tab, a, b, ok):
-        r, c = a - src0, b - tgt0
-        inside = ok & (r >= -nms) & (r < n_src + nms) & (c >= -nms) & (c < n_tgt + nms)
-        off = jnp.arange(-nms, nms + 1)[None, :]
-        rr = r[:, None] + nms + off  # box cells in padded coordinates; off-table ones dropped
-        cc = c[:, None] + nms + off
-        far = tab.shape[0] + tab.shape[1]
-        rr = jnp.where(inside[:, None] & (rr >= 0), rr, far)
-        cc = jnp.where(cc >= 0, cc, far)
-        return tab.at[rr[:, :, None], cc[:, None, :]].set(True, mode="drop")
-
-    table = mark(table, edges.ii, edges.jj, edges.valid)
-    table = mark(table, fi, fj, f_ok)
-    order = jnp.argsort(jnp.where(c_ok, d, jnp.inf))
-    n_cand = ci.shape[0]
-
-    def body(k, carry):
-        tab, acc, n = carry
-        c = order[k]
-        r, q = ci[c] - src0 + nms, cj[c] - tgt0 + nms
-        take = c_ok[c] & ~tab[r, q] & (d[c] <= thresh) & (n <= budget)
-        patch = jax.lax.dynamic_slice(tab, (r - nms, q - nms), box.shape) | (box & take)
-        tab = jax.lax.dynamic_update_slice(tab, patch, (r - nms, q - nms))
-        return tab, acc.at[c].set(take), n + 2 * take.astype(jnp.int32)
-
-    n0 = 2 * jnp.sum(f_ok, dtype=jnp.int32)
-    _, acc, _ = jax.lax.fori_loop(0, n_cand, body, (table, jnp.zeros((n_cand,), bool), n0))
-    ii = jnp.concatenate([fi, fj, ci, cj]).astype(jnp.int32)
-    jj = jnp.concatenate([fj, fi, cj, ci]).astype(jnp.int32)
-    valid = jnp.concatenate([f_ok, f_ok, acc, acc])
-    return jnp.where(valid, ii, 0), jnp.where(valid, jj, 0), valid
-
-
-# ----------------------------------------------------------------------------------------------
-# Window gather / scatter and the update step (§6.3)
+# Window gather / scatter and the update step
 
 
 def _slice(x: jax.Array, s0: jax.Array, n: int) -> jax.Array:
@@ -300,6 +72,22 @@ def _slice(x: jax.Array, s0: jax.Array, n: int) -> jax.Array:
 
 def _unslice(x: jax.Array, part: jax.Array, s0: jax.Array) -> jax.Array:
     return jax.lax.dynamic_update_slice_in_dim(x, part.astype(x.dtype), s0, axis=0)
+
+
+def depth_damping(damping: jax.Array) -> jax.Array:
+    """BA depth damping `eta` (N, h, w) from the operator's damping (N, h, w) (GO/IG-SLAM)."""
+    return ETA_SCALE * damping + ETA_EPS
+
+
+def bundle_adjust(
+    problem: ba.Problem, lm: jax.Array, ep: jax.Array, *, cfg: SlamConfig
+) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
+    """The tracker's dense BA (frontend window and global): `ba_iters` GN iterations with
+    `MAX_DEGREE` edge blocks per source frame. Returns poses, disps and metrics as `ba.ba`."""
+    tc = cfg.tracking
+    return ba.ba(
+        problem, lm, ep, iters=tc.ba_iters, max_degree=MAX_DEGREE, backsub_quirk=tc.backsub_quirk
+    )
 
 
 def window_start(count: jax.Array, nw: int) -> jax.Array:
@@ -311,7 +99,7 @@ def update(
     state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
 ) -> tuple[TrackerState, dict[str, jax.Array]]:
     """One frontend `update()`: operator step on the window's active edges, then `ba_iters`
-    Gauss-Newton iterations of dense BA over its active and inactive edges (§6.3).
+    Gauss-Newton iterations of dense BA over its active and inactive edges.
 
     Returns the new state and metrics: `ba_cost`, `ill_conditioned`, `edge_overflow`,
     `mean_weight` (over active window edges) and `upmask` (NW, h, w, 576 | 0).
@@ -346,18 +134,11 @@ def update(
     a4 = act[:, None, None, None]
     is_src = jnp.zeros((nw,), bool).at[li[sel]].max(sel_ok)
     damping = jnp.where(is_src[:, None, None], out.eta, _slice(kf.damping, s0, nw))
-    eta = ETA_SCALE * damping + ETA_EPS
+    eta = depth_damping(damping)
     problem = ba.Problem(
         poses, disps, kf.intrinsics, li, lj, target, weight, eta, use, _fixed(slots, count, cfg)
     )
-    poses, disps, m = ba.ba(
-        problem,
-        hyper.ba_lm,
-        hyper.ba_ep,
-        iters=tc.ba_iters,
-        max_degree=MAX_DEGREE,
-        backsub_quirk=tc.backsub_quirk,
-    )
+    poses, disps, m = bundle_adjust(problem, hyper.ba_lm, hyper.ba_ep, cfg=cfg)
     kf = _replace(
         kf,
         poses=_unslice(kf.poses, poses, s0),
@@ -377,7 +158,7 @@ def update(
 
 
 def refresh_maps(state: TrackerState, upmask: jax.Array, *, cfg: SlamConfig) -> TrackerState:
-    """Depth covariance of the window after BA (§8) and upsampled disparity / variance (§6.3).
+    """Depth covariance of the window after BA and upsampled disparity / variance.
 
     The covariance uses the same edges, targets, weights and damping as the window BA; where the
     reduced system does not factorise the previous covariance is kept.
@@ -405,7 +186,7 @@ def refresh_maps(state: TrackerState, upmask: jax.Array, *, cfg: SlamConfig) -> 
             jj=jnp.where(use, e.jj - s0, 0),
             target=e.target,
             weight=e.weight,
-            eta=ETA_SCALE * _slice(kf.damping, s0, nw) + ETA_EPS,
+            eta=depth_damping(_slice(kf.damping, s0, nw)),
             valid=use,
             fixed=_fixed(slots, count, cfg),
         )
@@ -473,7 +254,7 @@ def insert_keyframe(
     """Append a keyframe at slot `count` (the caller ensures count < KF_MAX).
 
     Its pose starts at the previous keyframe's pose and its disparity at the mean of the previous
-    keyframe's map (§6.8 step 6); the first keyframe gets the identity and disparity 1.
+    keyframe's map; the first keyframe gets the identity and disparity 1.
     """
     slot = kf.count
     prev = jnp.maximum(slot - 1, 0)
@@ -512,7 +293,7 @@ def remove_keyframe(state: TrackerState, k: jax.Array) -> TrackerState:
 
 
 # ----------------------------------------------------------------------------------------------
-# Initialisation (§6.7) and the per-keyframe step (§6.8)
+# Initialisation and the per-keyframe step
 
 
 def _add(state: TrackerState, ii, jj, valid, max_active: int) -> TrackerState:
@@ -524,7 +305,7 @@ def _add(state: TrackerState, ii, jj, valid, max_active: int) -> TrackerState:
 
 
 def _init_edges(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:
-    """Neighbourhood edges 0 < |i - j| <= 3 among the warmup keyframes (§6.7 step 1)."""
+    """Neighbourhood edges 0 < |i - j| <= 3 among the warmup keyframes (initialisation)."""
     n = cfg.tracking.warmup
     a, b = jnp.meshgrid(jnp.arange(n), jnp.arange(n), indexing="ij")
     a, b = a.reshape(-1), b.reshape(-1)
@@ -533,7 +314,7 @@ def _init_edges(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:
 
 
 def _init_proximity(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:
-    """Proximity edges over the warmup keyframes (§6.7 step 3: rad 2, nms 2, β 0.25).
+    """Proximity edges over the warmup keyframes (initialisation: rad 2, nms 2, β 0.25).
 
     DROID adds them without retiring; here the active budget `max_factors` holds (the oldest
     neighbourhood edges retire to inactive), since the operator revises at most that many edges.
@@ -548,7 +329,8 @@ def _init_proximity(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:
 
 
 def _keyframe_edges(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:
-    """§6.8 steps 1-2: retire old edges, free unreachable ones, proximity edges of the 5 newest."""
+    """A new keyframe's edges: retire old ones, free unreachable ones, add proximity edges of
+    the `NEW_SOURCES` newest keyframes."""
     tc = cfg.tracking
     count = state.kf.count
     e = state.edges
@@ -564,7 +346,7 @@ def _keyframe_edges(state: TrackerState, *, cfg: SlamConfig) -> TrackerState:
 
 
 def _drop_redundant(state: TrackerState, upmask: jax.Array, *, cfg: SlamConfig):
-    """Remove keyframe count - 2 (§6.8 step 5) and remap the window's upsampling logits."""
+    """Remove the redundant keyframe count - 2 and remap the window's upsampling logits."""
     nw = window_size(cfg)
     count = state.kf.count
     state = remove_keyframe(state, count - 2)
@@ -580,7 +362,7 @@ _UPDATE_METRICS = ("ba_cost", "ill_conditioned", "edge_overflow", "mean_weight")
 def frontend_phase(
     state: TrackerState, init: jax.Array, params: Any, hyper: Hyper, *, cfg: SlamConfig
 ) -> TrackerState:
-    """Warmup initialisation (`init`, §6.7) or the per-keyframe step (§6.8), one program.
+    """Warmup initialisation (`init`) or the per-keyframe step, one program.
 
     Both are a fixed loop of `max(2·init_iters, iters1 + iters2)` slots with a single `update`
     call site (compiled once) and events at given iterations:
@@ -615,7 +397,7 @@ def frontend_phase(
         )
         kf = st.kf
         count = kf.count
-        dist = frame_distance(
+        dist = bidirectional_distance(
             kf.poses, kf.disps, kf.intrinsics, (count - 3)[None], (count - 2)[None], tc.beta
         )[0]
         redundant = ~init & ~stop & (k == tc.iters1) & (dist < hyper.keyframe_thresh)
@@ -680,11 +462,11 @@ def _fixed(slots: jax.Array, count: jax.Array, cfg: SlamConfig) -> jax.Array:
 
 
 # ----------------------------------------------------------------------------------------------
-# Global BA on the flow-distance graph (§7)
+# Global BA on the flow-distance graph
 
 
 def global_ba(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig) -> TrackerState:
-    """GO-SLAM/IG-SLAM `dense_ba` over every keyframe: a fresh flow-distance graph (§7.2; at most
+    """GO-SLAM/IG-SLAM `dense_ba` over every keyframe: a fresh flow-distance graph (at most
     `(radius + 2)·2·count` edges, `global_e_max` slots), `global_iters` operator steps with
     `ba_iters` GN iterations each on all KF_MAX slots (damping `Hyper.global_lm/ep`).
 
@@ -695,7 +477,7 @@ def global_ba(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
     kind = tc.update_operator
     kf = state.kf
     n = kf.poses.shape[0]
-    ii, jj, valid, gm = global_graph.global_graph(
+    ii, jj, valid, gm = global_edges(
         kf.poses, kf.disps, kf.intrinsics, kf.valid, tc.beta, tc.backend_thresh,
         e_max=tc.global_e_max, radius=tc.backend_radius, nms=tc.backend_nms,
     )  # fmt: skip
@@ -717,16 +499,9 @@ def global_ba(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
         weight = jnp.where(v4, out.weight, weight)
         is_src = jnp.zeros((n,), bool).at[ii].max(valid)
         damping = jnp.where(is_src[:, None, None], out.eta, damping)
-        eta = ETA_SCALE * damping + ETA_EPS
+        eta = depth_damping(damping)
         problem = ba.Problem(poses, disps, kf.intrinsics, ii, jj, target, weight, eta, valid, fixed)
-        poses, disps, m = ba.ba(
-            problem,
-            hyper.global_lm,
-            hyper.global_ep,
-            iters=tc.ba_iters,
-            max_degree=MAX_DEGREE,
-            backsub_quirk=tc.backsub_quirk,
-        )
+        poses, disps, m = bundle_adjust(problem, hyper.global_lm, hyper.global_ep, cfg=cfg)
         return (poses, disps, damping, target, weight, out.net), (m["ill_conditioned"], out.upmask)
 
     init = (kf.poses, kf.disps, kf.damping, target, weight, net)

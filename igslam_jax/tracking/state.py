@@ -1,9 +1,10 @@
 """Tracking state: the keyframe buffer ("DepthVideo") and the tracker's whole pytree.
 
-Fixed capacities with masks (DESIGN §3): KF_MAX keyframe slots, E_MAX edges. Keyframes occupy
-slots 0..count-1 in temporal order (removing the second-newest keyframe moves the newest one down
-one slot, as DROID's `rm_keyframe`). Free slots hold finite filler: identity pose, disparity 1,
-covariance 1, zero images and features.
+Fixed capacities with masks, so that keyframe insertion and removal change no shape and the
+tracking step compiles once: KF_MAX keyframe slots, E_MAX edges (`graph.EdgeBuffer`).
+Keyframes occupy slots 0..count-1 in temporal order (removing the second-newest keyframe moves
+the newest one down one slot, as DROID's `rm_keyframe`). Free slots hold finite filler:
+identity pose, disparity 1, covariance 1, zero images and features.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from igslam_jax.geometry import lie
+from igslam_jax.tracking.graph import EdgeBuffer
 
 
 @jax.tree_util.register_dataclass
@@ -51,41 +53,6 @@ class KeyframeBuffer:
     valid: jax.Array
     count: jax.Array
     intrinsics: jax.Array
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class EdgeBuffer:
-    """Edges (i → j) of the local factor graph, capacity E_MAX.
-
-    Active edges are revised by the update operator; inactive (retired) edges keep their last
-    target and weight as fixed constraints for BA (DROID's `*_inac` store). Free slots hold
-    zeros and are inert (`valid` False).
-
-    Shapes:
-        ii, jj: (E_MAX,) int32 keyframe slots (0 in free slots).
-        target: (E_MAX, h, w, 2) BA target coordinates in frame jj (grid px).
-        weight: (E_MAX, h, w, 2) confidence.
-        age: (E_MAX,) int32 operator updates since the edge was added.
-        active: (E_MAX,) bool revised by the operator.
-        valid: (E_MAX,) bool occupied slots (active or inactive).
-    """
-
-    ii: jax.Array
-    jj: jax.Array
-    target: jax.Array
-    weight: jax.Array
-    age: jax.Array
-    active: jax.Array
-    valid: jax.Array
-
-
-def init_edges(e_max: int, h: int, w: int) -> EdgeBuffer:
-    """An empty edge buffer of capacity `e_max` on an h × w grid."""
-    zi = lambda: jnp.zeros((e_max,), jnp.int32)  # noqa: E731  (distinct buffers: donation)
-    zb = lambda: jnp.zeros((e_max,), bool)  # noqa: E731
-    zm = lambda: jnp.zeros((e_max, h, w, 2), jnp.float32)  # noqa: E731
-    return EdgeBuffer(ii=zi(), jj=zi(), target=zm(), weight=zm(), age=zi(), active=zb(), valid=zb())
 
 
 @jax.tree_util.register_dataclass

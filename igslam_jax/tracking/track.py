@@ -35,7 +35,8 @@ from igslam_jax.config import Hyper, SlamConfig, program_config
 from igslam_jax.errors import UserError
 from igslam_jax.geometry import lie
 from igslam_jax.tracking import filler, frontend, motion_filter, operator
-from igslam_jax.tracking.state import TrackerState, init_edges, init_keyframes, to_uint8
+from igslam_jax.tracking.graph import init_edges
+from igslam_jax.tracking.state import TrackerState, init_keyframes, to_uint8
 
 BLANK_STD = 1e-3  # image standard deviation below which a frame is blank
 DUPLICATE_TOL = 1e-6  # max |Δ| to the previous frame below which it is a duplicate
