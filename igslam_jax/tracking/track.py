@@ -34,7 +34,7 @@ from tqdm import tqdm
 from igslam_jax.config import Hyper, SlamConfig, program_config
 from igslam_jax.errors import UserError
 from igslam_jax.geometry import lie
-from igslam_jax.tracking import filler, frontend, motion_filter, operator
+from igslam_jax.tracking import backend, filler, frontend, motion_filter, operator
 from igslam_jax.tracking.graph import init_edges
 from igslam_jax.tracking.state import TrackerState, init_keyframes, to_uint8
 
@@ -180,7 +180,7 @@ def track_step(
     state, lost = jax.lax.cond(insert, add_keyframe, lambda s: (s, jnp.zeros((), bool)), state)
 
     def run_global(s):
-        s = frontend.global_ba(s, params, hyper, cfg=cfg)
+        s = backend.global_ba(s, params, hyper, cfg=cfg)
         return dataclasses.replace(s, last_global=s.kf.count)
 
     periodic = (
@@ -225,7 +225,7 @@ def finish(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig) -
     """Final global BA (§7.1) when the buffer was initialised."""
     return jax.lax.cond(
         state.initialized,
-        lambda s: frontend.global_ba(s, params, hyper, cfg=cfg),
+        lambda s: backend.global_ba(s, params, hyper, cfg=cfg),
         lambda s: s,
         state,
     )
