@@ -66,11 +66,11 @@ tracking:
   max_factors: 48
   global_iters: 4
 hyper:
-  # The whole 100-frame path moves the 20x15 BA grid by only ~4 grid px in total (0.02-0.08 px
-  # per frame at 160x120, fx/8 = 15): the 4.0 px default would keep the first frame only. 0.1 px
-  # inserts a keyframe every 2-4 frames; the redundancy test (0.15) removes the closest ones.
-  # Measured (seed 0, robust_k 0): 0.1/0.15 ATE 2.3 cm, 0.15/0.2 3.2 cm, 0.2/0.3 5.8 cm.
-  motion_thresh: 0.1
-  keyframe_thresh: 0.15
+  # The built-in rig is a slow camera: its whole 100-frame path moves the image by only ~13
+  # official-grid px (0.06-0.26 px per frame), so the official 4.0 would keep the first frame
+  # only. 0.32 inserts a keyframe every 2-4 frames; the redundancy test (0.48) removes the
+  # closest ones. (Thresholds are in pixels of the 64x48 grid of a 512x384 image.)
+  motion_thresh: 0.32
+  keyframe_thresh: 0.48
   # mapping: 2e-3 instead of 6e-3 (see the mapping block: limits the growth in post-processing)
   lr_scales: 2.0e-3

@@ -77,9 +77,7 @@ def motion_filter(
     wgt = jnp.where(finite, weight[..., 0], 0.0)
     total = jnp.sum(matchable[..., 0])
     confidence = jnp.sum(wgt) / jnp.maximum(total, 1e-9)
-    trusted = (
-        finite & image_ok & (total > MIN_MATCHABLE * h * w) & (confidence >= MIN_MATCHED)
-    )
+    trusted = finite & image_ok & (total > MIN_MATCHABLE * h * w) & (confidence >= MIN_MATCHED)
     length = jnp.linalg.norm(delta, axis=-1)
     mean = jnp.sum(wgt * length) / jnp.maximum(jnp.sum(wgt), 1e-9)
     flow = jnp.where(trusted, official_scale(h, w) * mean, 0.0)
