@@ -231,9 +231,24 @@ def motion_flow(kind: str, params: Any, feat_kf: FrameFeatures, feat_new: FrameF
         _, delta, weight, _, _ = network.apply_update(
             params, feat_kf.net[None], feat_kf.inp[None], cr, jnp.zeros((1, h, w, 4)), zero, one, 1
         )
-        return delta[0], weight[0], jnp.ones_like(weight[0])
+        return delta[0], weight[0], matchable(kind, feat_kf)
     delta, weight = matcher.matcher_update(add(feat_kf.fmap), add(feat_new.fmap), grid, one)
-    return delta[0], weight[0], matcher.texture_weight(feat_kf.fmap)
+    return delta[0], weight[0], matchable(kind, feat_kf)
+
+
+def matchable(kind: str, feats: FrameFeatures) -> jax.Array:
+    """The weight an exact match of each grid pixel of a frame would get (h, w, 2).
+
+    The yardstick for "how much of this frame was matched": the matcher's texture factor, or
+    ones for droid (its weights are learned, with no separate texture term).
+
+    Args:
+        kind: static operator name.
+        feats: one frame's `FrameFeatures` (no leading axis).
+    """
+    if kind == "droid":
+        return jnp.ones((*feats.net.shape[:2], 2), feats.net.dtype)
+    return matcher.texture_weight(feats.fmap)
 
 
 def upsample_maps(x: jax.Array, upmask: jax.Array) -> jax.Array:

@@ -8,12 +8,12 @@ change no shape, so `jax.jit(track_step)` compiles once (`track_sequence` checks
 
 Bad input never crashes and never leaves NaN in the state:
 * a non-finite or blank image, or a frame the operator cannot match to the last keyframe
-  (mean confidence below `motion_filter.MIN_CONFIDENCE`, e.g. a sudden jump), is skipped
+  (matched share below `motion_filter.MIN_MATCHED`, e.g. a sudden jump), is skipped
   (`skipped`); a frame identical to the previous one is counted in `duplicate` (and is no
   keyframe: its flow is 0);
-* a new keyframe whose frontend step ends with non-finite poses or with almost no confident
-  pixel on its edges is rolled back (`tracking_lost`) and tracking continues from the previous
-  keyframes.
+* a new keyframe whose frontend step ends with non-finite poses, or with its edges matching
+  under `LOST_MATCHED` of what their in-view pixels could match, is rolled back
+  (`tracking_lost`) and tracking continues from the previous keyframes.
 
 `finish(state, ...)` runs the final global BA; `track_sequence` then fills non-keyframe poses
 (`filler.fill_trajectory`) and returns every frame's camera→world pose.
@@ -33,14 +33,14 @@ from tqdm import tqdm
 
 from igslam_jax.config import Hyper, SlamConfig, program_config
 from igslam_jax.errors import UserError
-from igslam_jax.geometry import lie
+from igslam_jax.geometry import lie, projective
 from igslam_jax.tracking import backend, filler, frontend, motion_filter, operator
 from igslam_jax.tracking.graph import init_edges
 from igslam_jax.tracking.state import TrackerState, init_keyframes, to_uint8
 
 BLANK_STD = 1e-3  # image standard deviation below which a frame is blank
 DUPLICATE_TOL = 1e-6  # max |Δ| to the previous frame below which it is a duplicate
-LOST_CONFIDENCE = 0.15  # mean weight on the new keyframe's edges below which tracking is lost
+LOST_MATCHED = 0.25  # matched share of the new keyframe's edges below which tracking is lost
 
 COUNTERS = (
     "frames", "keyframes_added", "removed", "skipped", "duplicate", "tracking_lost",
@@ -92,13 +92,30 @@ def _bump(metrics: dict, **inc) -> dict:
     return {k: (v + inc[k].astype(v.dtype) if k in inc else v) for k, v in metrics.items()}
 
 
-def _new_kf_confidence(state: TrackerState) -> jax.Array:
-    """Mean weight over the edges into or out of the newest keyframe."""
-    e = state.edges
-    k = state.kf.count - 1
-    touch = e.valid & ((e.ii == k) | (e.jj == k))
-    w = jnp.mean(e.weight, axis=(1, 2, 3))
-    return jnp.sum(jnp.where(touch, w, 0.0)) / jnp.maximum(jnp.sum(touch), 1)
+def _new_kf_matched(state: TrackerState, matchable: jax.Array) -> jax.Array:
+    """Matched share of the newest keyframe's edges after its frontend step.
+
+    Over the edges out of the newest keyframe: the sum of their weights over the sum of what
+    an exact match could get where the current pose and depth put the pixel inside the target
+    frame (`matchable` times the in-view mask). A wrong pose or depth makes the matcher fail
+    on pixels that should match, so the share drops; a small overlap alone does not.
+
+    Args:
+        state: tracker state after the frontend step.
+        matchable: (h, w, 2) `operator.matchable` of the newest keyframe.
+    """
+    e, kf = state.edges, state.kf
+    k = kf.count - 1
+    out = e.valid & (e.ii == k)
+    h, w = kf.disps.shape[1:]
+    coords = projective.reproject(kf.poses, kf.disps, kf.intrinsics, e.ii, e.jj).coords
+    inside = (
+        (coords[..., 0] >= 0) & (coords[..., 0] <= w - 1) & (coords[..., 1] >= 0)
+        & (coords[..., 1] <= h - 1)
+    )  # fmt: skip
+    got = jnp.sum(jnp.where(out[:, None, None], e.weight[..., 0], 0.0))
+    could = jnp.sum(jnp.where(out[:, None, None] & inside, matchable[None, ..., 0], 0.0))
+    return got / jnp.maximum(could, 1e-9)
 
 
 def _finite(state: TrackerState) -> jax.Array:
@@ -180,7 +197,9 @@ def track_step(
             st,
         )
         ok = _finite(new) & (
-            ~new.initialized | (_new_kf_confidence(new) > LOST_CONFIDENCE) | ~st.initialized
+            ~new.initialized
+            | (_new_kf_matched(new, operator.matchable(kind, feats)) > LOST_MATCHED)
+            | ~st.initialized
         )
         new = _select(ok, new, st_before)
         return new, ~ok
