@@ -1,5 +1,8 @@
-# Defaults shared by every dataset (IG-SLAM official code values, specs/mapping.md 12 and
-# specs/tracking.md 6.9). Dataset files inherit from this one and override what differs.
+# Defaults shared by every dataset: the official IG-SLAM code's values (its per-dataset YAML
+# after inherit_from), except the switches marked "paper" (docs/design.md, "Where we depart
+# from the official code"). Dataset files inherit from this one and override what differs.
+# Flow thresholds (motion_thresh, keyframe_thresh, *_thresh) are in pixels of the official
+# 64x48 grid (the 1/8 grid of a 512x384 image), so they mean the same motion at any size.
 data:
   start_idx: 0
   stride: 1
@@ -12,7 +15,7 @@ tracking:
   frontend_radius: 2
   frontend_nms: 1
   frontend_thresh: 25.0
-  max_factors: 100
+  max_factors: 100             # active frontend edges (operator slots); local E_MAX = 2x
   max_age: 25
   beta: 0.75
   init_iters: 8

@@ -1,4 +1,4 @@
-# Replica (NICE-SLAM rendering): 1200x680 -> 640x320, no crop (specs/tracking.md 2.3).
+# Replica (NICE-SLAM rendering): 1200x680 -> 640x320 (aspect squeezed, as the official code), no crop.
 inherit_from: base.yaml
 data:
   dataset: replica

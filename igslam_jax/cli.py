@@ -4,9 +4,9 @@ Every sub-command lives in `igslam_jax.commands.<name>` and exposes `add_argumen
 `main(args) -> int`. A `UserError` anywhere prints one line and exits with code 2.
 
 With `IGSLAM_JAX_CACHE=DIR` set, compiled programs are kept in JAX's persistent compilation cache
-in DIR, so a second run of the same configuration starts in seconds. It is off by default: with
-jax 0.10.2 on CPU, reading back the cached tracking-step executable aborted the process once
-(2026-12-13), and a run must not die of its cache.
+in DIR, so a second run of the same configuration starts in seconds. It is off by default:
+reading a cached executable back is not robust on every jax version for XLA:CPU, and a run must
+not die of its cache.
 """
 
 from __future__ import annotations

@@ -12,10 +12,9 @@ import jax
 import pytest
 
 # The suite is dominated by XLA:CPU compilation, so tests compile with LLVM optimisation level 0
-# (set before any backend starts; the CLI subprocesses inherit it). Measured on the 2-core
-# machine: tests/mapping/test_mapper.py 119 -> 86 s; tests/test_slam.py + test_resume.py +
-# mapping/test_render.py, which run more steps, 232 -> 225 s. Benchmarks and `igslam` itself
-# keep the default level.
+# (set before any backend starts; the CLI subprocesses inherit it): the tests run small problems
+# a few steps each, so compile time saved outweighs the slower code (docs/benchmarks.md, "Test
+# suite and CI"). Benchmarks and `igslam` itself keep the default level.
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (
         os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
@@ -50,7 +49,7 @@ def _free_compiled_programs():
 
     Each XLA:CPU executable holds ~6 memory mappings; the whole suite in one process compiles
     enough of them to reach the kernel's vm.max_map_count (65530), after which the next
-    compilation or persistent-cache access segfaults (measured: 65.2k mappings at the crash).
+    compilation or persistent-cache access segfaults.
     Until then modules share compiled programs (the tiny `slam_step` compiles in ~50 s).
     """
     yield
@@ -77,8 +76,8 @@ def x64():
         yield
 
 
-# Test scheduling under `pytest -n 2 --dist loadfile` (the README's command). Measured on the
-# 2-core machine (2026-12-17, seconds per module): the longest modules go first, so that the two
+# Test scheduling under `pytest -n 2 --dist loadfile` (the README's command), with approximate
+# seconds per module on a 2-core CPU: the longest modules go first, so that the two
 # workers do not end with one of them running a long module alone (xdist's default order, by
 # number of tests per module, put the end-to-end modules last and left a tail of minutes).
 _SLOW_MODULES = (

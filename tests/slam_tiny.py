@@ -14,8 +14,9 @@ TINY = [
     "mapping.densify_every=10", "mapping.densify_offset=3",
 ]  # fmt: skip
 
-# The official sparse insertion (specs/mapping.md 12.5); the synthetic config's dense one is tuned
-# for 160x120 and renders the map to find holes, so tiny map tests pin this instead.
+# The official sparse insertion (3-level pyramid, theta_L, 3-NN scale); the synthetic config's
+# dense one is tuned for 160x120 and renders the map to find holes, so tiny map tests pin this
+# instead.
 OFFICIAL_INSERTION = [
     "mapping.pyramid_scales=[0.64,0.8,1.0]", "mapping.thetas=[]", "mapping.init_scale=knn",
     "mapping.init_opacity=0.5", "mapping.insert_mask=all", "hyper.lr_scales=6e-3",

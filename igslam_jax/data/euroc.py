@@ -1,4 +1,4 @@
-"""EuRoC MAV reader, ASL layout, monocular left camera (specs/ecosystem.md 1.5).
+"""EuRoC MAV reader, ASL layout, monocular left camera (cam0).
 
 Layout: `mav0/cam0/data.csv` (`#timestamp [ns],filename` header, `t_ns,<t_ns>.png` rows),
 `mav0/cam0/data/<t_ns>.png` (752x480 8-bit grayscale, replicated to RGB), optional

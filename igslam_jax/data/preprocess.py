@@ -1,7 +1,7 @@
 """Shared reader machinery: image/depth preparation, stream clipping and the file-list dataset.
 
-Every reader turns a raw frame into the working geometry with the DROID-family rule
-(specs/ecosystem.md 1.1, specs/tracking.md 2.2):
+Every reader turns a raw frame into the working geometry with the rule the DROID-derived loaders
+(GO-SLAM, IG-SLAM) share, so that the official per-dataset intrinsics apply unchanged:
 
 1. colour only: `cv2.undistort` with the raw K when `camera.distortion` is set (or a precomputed
    rectification remap, EuRoC);
@@ -31,7 +31,9 @@ from igslam_jax.data.frame import Frame
 from igslam_jax.data.working_size import with_working_size
 from igslam_jax.errors import UserError
 
-# EuRoC cam0 and its ORB-SLAM2 stereo rectification (specs/ecosystem.md 1.5).
+# EuRoC cam0 (its sensor.yaml calibration) and the ORB-SLAM2 stereo rectification of the left
+# camera, which DROID's EuRoC evaluation and IG-SLAM's loader use; configs/euroc.yaml holds the
+# rectified intrinsics.
 EUROC_K = onp.array([[458.654, 0.0, 367.215], [0.0, 457.296, 248.375], [0.0, 0.0, 1.0]])
 EUROC_DIST = onp.array([-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05])
 EUROC_R_RECT = onp.array(

@@ -1,4 +1,4 @@
-"""Replica reader, NICE-SLAM rendering layout (specs/ecosystem.md 1.3).
+"""Replica reader, the layout of the NICE-SLAM rendering (`Replica.zip`).
 
 Layout: `results/frame%06d.jpg` (`.png` accepted too), `results/depth%06d.png` (16-bit, value /
 png_depth_scale = m; 6553.5 for Replica), `traj.txt` (one row-major 4x4 camera-to-world per line,

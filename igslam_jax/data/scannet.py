@@ -1,4 +1,4 @@
-"""ScanNet reader, SensReader export layout (specs/ecosystem.md 1.4).
+"""ScanNet reader, the layout written by ScanNet's SensReader `reader.py` export.
 
 Layout: `[frames/]color/<i>.jpg` (8-bit, native 1296x968), `[frames/]depth/<i>.png` (16-bit mm,
 the camera.H x camera.W = 640x480 geometry, value / png_depth_scale = m), `[frames/]pose/<i>.txt`

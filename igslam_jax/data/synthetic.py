@@ -15,7 +15,7 @@ the renderer's source, the library versions, seed, fps, size and intrinsics; set
 
 `write_synthetic(out, fmt, cfg)` renders the raw camera (camera.H x W, fx, fy, cx, cy; any
 `distortion` is ignored, the images are ideal pinhole) and writes it in the real layout
-(specs/ecosystem.md 1.2, 1.3):
+(the layouts the TUM and Replica readers expect; see the README's dataset table):
 
 - `tum`: `rgb/<t>.png` (8-bit RGB), `depth/<t>.png` (16-bit, value / 5000 = m, 0 = missing),
   `rgb.txt`, `depth.txt`, `groundtruth.txt` (`t tx ty tz qx qy qz qw`, camera-to-world), each

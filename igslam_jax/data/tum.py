@@ -1,4 +1,4 @@
-"""TUM RGB-D reader (specs/ecosystem.md 1.2).
+"""TUM RGB-D reader (the benchmark's own folder layout).
 
 Layout: `rgb.txt`, `depth.txt` (`timestamp path` lines, `#` comments), `groundtruth.txt`
 (`timestamp tx ty tz qx qy qz qw`, camera-to-world), `rgb/`, `depth/` (16-bit PNG, value /

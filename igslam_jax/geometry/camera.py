@@ -1,4 +1,4 @@
-"""Pinhole camera with inverse depth (specs/tracking.md §2.2, §4).
+"""Pinhole camera with inverse depth, and the intrinsics of the resize-and-crop loaders.
 
 Intrinsics are `(fx, fy, cx, cy)` arrays of shape (4,). Pixel coordinates are `(x, y)` =
 `(column, row)` with integer values at pixel centres of the grid they belong to (DROID's
@@ -82,7 +82,7 @@ def resize_crop_intrinsics(
     resized_hw: tuple[int, int],
     edge_hw: tuple[int, int] = (0, 0),
 ) -> jax.Array:
-    """GO-SLAM/IG-SLAM rule (specs/tracking.md §2.2): resize, then crop edges off every side.
+    """GO-SLAM/IG-SLAM loader rule: resize (aspect not kept), then crop edges off every side.
 
     Args:
         intrinsics: (..., 4) raw fx, fy, cx, cy.

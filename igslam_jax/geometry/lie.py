@@ -1,4 +1,4 @@
-"""SE3 conventions for the whole project (specs/tracking.md §4, style.md §2.3).
+"""SE3 conventions for the whole project (see docs/design.md, "State and shapes").
 
 * A pose is a **world→camera** rigid transform stored as jaxlie's `wxyz_xyz` array of shape
   `(..., 7)`: unit quaternion `(qw, qx, qy, qz)` then translation `(tx, ty, tz)`.

@@ -1,4 +1,4 @@
-"""Dense reprojection between keyframes and its analytic Jacobians (specs/tracking.md §4, §5.3).
+"""Dense reprojection between keyframes and its analytic Jacobians (DROID's projective ops).
 
 For edge e = (i → j) and grid pixel p of keyframe i with inverse depth d = d_i(p):
 

@@ -1,4 +1,4 @@
-"""3DGS PLY export/import in the standard Inria layout (specs/ecosystem.md 4.1).
+"""3DGS PLY export/import in the standard Inria layout (what 3DGS viewers such as SuperSplat read).
 
 Binary little-endian, one `vertex` element of float32 properties, in this order:
 ``x y z nx ny nz f_dc_0 f_dc_1 f_dc_2 [f_rest_0 .. f_rest_44] opacity scale_0..2 rot_0..3``.

@@ -1,7 +1,7 @@
 """Run directories: creation rules, atomic writes, the resolved config and `metrics.json`.
 
-Every command that evaluates writes `metrics.json` with the keys of DESIGN.md 7 (null where a key
-does not apply), plus anything else useful. Files are written atomically (temporary file in the
+Every command that evaluates writes `metrics.json` with every key of `METRIC_KEYS` (null where a
+key does not apply, so scripts can read any run the same way), plus anything else useful. Files are written atomically (temporary file in the
 same folder, then `os.replace`), so a killed run never leaves a half-written output.
 """
 
@@ -87,7 +87,7 @@ def peak_rss_mb() -> float:
 
 
 def write_metrics(out: str | Path, metrics: dict[str, Any]) -> dict[str, Any]:
-    """Write `out/metrics.json` with every DESIGN key present (None where absent); returns it."""
+    """Write `out/metrics.json` with every `METRIC_KEYS` key present (None where absent); returns it."""
     full: dict[str, Any] = {k: None for k in METRIC_KEYS}
     full["peak_rss_mb"] = round(peak_rss_mb(), 1)
     full["overflow"] = {}

@@ -1,8 +1,9 @@
 """Trajectory files: TUM `timestamp tx ty tz qx qy qz qw` and the EuRoC ground-truth CSV.
 
-TUM files hold camera-to-world poses in seconds with a scalar-last quaternion (ecosystem.md §1.2,
-§4.2). The EuRoC `state_groundtruth_estimate0/data.csv` holds world-from-body (IMU) poses with
-nanosecond timestamps and a scalar-first quaternion in 17 comma-separated columns (§1.5).
+TUM files hold camera-to-world poses in seconds with a scalar-last quaternion (the format of
+the TUM benchmark and of evo). The EuRoC `state_groundtruth_estimate0/data.csv` holds
+world-from-body (IMU) poses with nanosecond timestamps and a scalar-first quaternion in 17
+comma-separated columns.
 
 Shapes:
     timestamps: (N,) float64 seconds

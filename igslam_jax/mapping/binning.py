@@ -1,6 +1,6 @@
 """Static-shape binning: per compositing block, the K nearest Gaussians that can reach it.
 
-Semantics of Inria's rectangle (specs/mapping.md 2.3 step 8): with p = centre - 0.5 (integer
+Semantics of Inria's tile rectangle (its preprocess `getRect`): with p = centre - 0.5 (integer
 pixel-centre convention) and radius r, the covered tiles are x in [floor((p.x - r)/tile),
 floor((p.x + r + tile - 1)/tile)) clamped to [0, Gx], same for y. A pixel is composited over a
 Gaussian only if its tile is in that rectangle.
@@ -11,7 +11,7 @@ box where alpha >= 1/255 is possible (`Projection.extents`). (b) drops only pair
 pixel the compositor would skip, so the image is exactly Inria's whenever no block overflows,
 while blocks hold 2-4x fewer candidates than 16 x 16 tiles (fewer scan steps for the same K).
 
-Algorithm (no tiles x G work; specs/mapping.md 4.2): rank the Gaussians by depth once, emit one
+Algorithm (no tiles x G work, so the cost follows the pairs, not the capacity): rank the Gaussians by depth once, emit one
 (tile, rank) pair per covered tile into a static buffer of `max_pairs` slots in rank order
 (`jnp.repeat`), sort the packed int32 keys tile * G + rank (int32 sorts are ~8x faster than float
 or multi-operand sorts on XLA:CPU), and read each tile's first K entries. Exact per-tile depth order

@@ -7,7 +7,7 @@ Every operation here keeps every shape: insertion writes a fixed-size batch of c
 free slots (cumsum ranks + scatter, candidates beyond the free capacity are dropped and
 counted), clone/split are insertions of copies/children, prune clears `valid` and restores the
 filler. Each returns a `written` mask (G_MAX,) of the slots it (re)allocated, so the optimiser
-can reset their moments (specs/mapping.md 12.9, style.md 2.4).
+can reset their moments (a reused slot must not inherit the previous Gaussian's Adam state).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Gaussians from a keyframe's depth at one pyramid level (specs/mapping.md 5.3, 12.5).
+"""Gaussians from a keyframe's depth at one pyramid level (the official code's insertion).
 
 At level L (L = 1 at full resolution, 2 at 0.8, 3 at 0.64):
 - candidate pixels: finite depth with 0 < D <= max_depth, inside the covariance mask;

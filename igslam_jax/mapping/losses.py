@@ -1,4 +1,4 @@
-"""Mapping loss (specs/mapping.md 1.4, 12.7).
+"""Mapping loss: masked L1 colour plus variance-weighted L1 depth (paper and official code).
 
 Per view: L = alpha * mean_{3HW}(|m_c (C_hat - C)|) + (1 - alpha) * mean_{HW}(|w m_d (D_hat - D)|)
 with m_c = [C_r + C_g + C_b > rgb_threshold], m_d = [D > 0.01, finite], masked pixels

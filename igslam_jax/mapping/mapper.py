@@ -1,4 +1,4 @@
-"""The IG-SLAM mapper: one mapping cycle per new keyframe (specs/mapping.md 12.4-12.10).
+"""The IG-SLAM mapper: one mapping cycle per new keyframe, in the official code's order.
 
 A cycle for keyframe slot `kf` (compiled once, reused for every keyframe):
 
@@ -9,7 +9,7 @@ A cycle for keyframe slot `kf` (compiled once, reused for every keyframe):
    b. `iters_per_level` iterations on the global counter: render every valid window keyframe and
       up to `random_views` random mapped keyframes outside the window, all at the level's
       resolution with ONE compiled render per level (`lax.map` over the views: on XLA:CPU a
-      vmapped render costs ~4.8x a single one even for one view, measured), sum their losses,
+      vmapped render costs several times a single one even for one view), sum their losses,
       backpropagate; accumulate the densification
       statistic (per view, |dL/dmeans2d| in NDC units where visible); when counter mod
       densify_every == densify_offset densify (clone/split) + prune (opacity, world size) and
@@ -389,7 +389,7 @@ def _insert_level(
 
 
 def occlusion_prune(state: MapperState, kfs: KeyframeData, cfg: MappingConfig) -> MapperState:
-    """The cycle-end prune pass (specs/mapping.md 12.9): counts as one global iteration."""
+    """The cycle-end occlusion prune pass (as the official code): counts as one global iteration."""
     h, w = kfs.shape
     kw = _render_kw(cfg, h, w)
     g = state.gaussians

@@ -1,4 +1,7 @@
-"""Covariance mask: which pixels may seed Gaussians (specs/mapping.md 1.3, 12.6).
+"""Covariance mask: which pixels may seed Gaussians (IG-SLAM's low-uncertainty selection).
+
+The paper seeds Gaussians only where the normalised depth variance is low: high-variance pixels
+(depth edges, textureless or far regions) would start Gaussians at wrong depths.
 
 The construction is the official code's (utils/mask_utils.py):
 

@@ -1,4 +1,4 @@
-"""Masked Adam over the Gaussian buffer with per-group learning rates (specs/mapping.md 12.8).
+"""Masked Adam over the Gaussian buffer with per-group learning rates (the official groups).
 
 A hand-rolled Adam (optax's update rule: b1 0.9, b2 0.999, eps 1e-15 as the official code) so
 that (a) learning rates come per group from traced `Hyper` leaves (vmappable, no Python branching

@@ -1,4 +1,4 @@
-"""Post-processing ("colour refinement", specs/mapping.md 1.1, 12.11).
+"""Post-processing ("colour refinement"): the paper's beta final iterations over all keyframes.
 
 beta iterations; each draws one valid keyframe uniformly at random, renders it at full
 resolution with the mapping loss (colour + weighted depth), and takes one Adam step. No

@@ -1,4 +1,4 @@
-"""Per-Gaussian projection to the image plane (Inria / MonoGS preprocess, specs/mapping.md 2.3).
+"""Per-Gaussian projection to the image plane (the Inria / MonoGS rasterizer's preprocess step).
 
 Pixel convention (gsplat's, equivalent to Inria's): pixel (i, j) has its centre at (i + 0.5,
 j + 0.5) and a camera point projects to u = fx x/z + cx, v = fy y/z + cy.

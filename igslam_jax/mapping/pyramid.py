@@ -1,4 +1,4 @@
-"""Keyframe image pyramid (specs/mapping.md 12.5).
+"""Keyframe image pyramid (coarse-to-fine mapping levels, as the official IG-SLAM code).
 
 Level sizes follow the official code: repeated x0.8 with int truncation (640x320 -> 512x256 ->
 409x204); a scale that is not a power of 0.8 uses int(size * scale) directly. Resizing is

@@ -1,10 +1,10 @@
-"""Pure-jnp block compositor (the `reference` backend; specs/mapping.md 2.5, 3.1, 4.3).
+"""Pure-jnp block compositor (the `reference` backend: the CPU default and the kernels' oracle).
 
 Blocks (the renderer passes 8 x 8 pixel blocks, each with its K front-to-back candidates) are
 sorted by candidate count and composited in equal groups of at most GROUP_PIXELS pixels
 (`lax.map` over groups, padded as little as that many groups allow: 160 x 120 has 300 blocks, 3
-groups of 100 rather than 128 + 128 + 44 padded to 128, which made forward+backward 1.4x slower
-on the `igslam run` map), one `lax.scan` step per candidate slot k, each step updating the
+groups of 100 rather than 128 + 128 + 44 padded to 128, whose padding costs more than the
+sorting saves), one `lax.scan` step per candidate slot k, each step updating the
 (blocks, P) per-pixel state exactly as Inria's per-pixel loop does: alpha = min(0.99,
 o exp(power)); skip if power > 0 or alpha < 1/255; stop (without compositing) once
 T (1 - alpha) < 1e-4. The scans carry
@@ -12,7 +12,9 @@ per-pixel state only; the backward scan also emits two (K, blocks, P) arrays per
 GROUP_PIXELS x K floats each).
 
 Gradients: `composite` has a `custom_vjp` whose backward is a second front-to-back scan using
-the closed forms of specs/mapping.md 3.1 (it needs only the forward outputs C, D, T_final), so
+the closed-form per-pixel gradients of alpha compositing (with w_k = alpha_k T_k and
+behind_k = sum_{j>k} w_j (g_C . c_j + g_D z_j): dL/dalpha_k = T_k (g_C . c_k + g_D z_k) -
+(behind_k - g_A T_final) / (1 - alpha_k); it needs only the forward outputs C, D, T_final), so
 reverse mode costs about two forward passes instead of autodiff's residual stacks. The alpha
 clamp gets its true derivative (zero where o exp(power) > 0.99, as gsplat; Inria passes it
 straight through). `composite_autodiff` is the same forward without the custom rule:
@@ -21,11 +23,12 @@ differentiable (static trip counts): the decay gradient of experiments/grad_thro
 differentiates through mapping steps, i.e. through this backward. So the forward scan stops
 early with static trip counts: it runs in chunks of SLOT_CHUNK slots, each under a `lax.cond`
 that skips it once the group's fullest block has no candidate left (on the `igslam run` map the
-three groups need 256, ~100 and ~75 of 256 slots): forward 28.5 -> 19.3 ms, forward+backward
-74 -> 63 ms, outputs bit-identical. The backward scan stays whole (see `_skipping_scan`).
+three groups need 256, ~100 and ~75 of 256 slots, so about a third of the forward work goes;
+docs/benchmarks.md, "Rasterizer"), outputs bit-identical. The backward scan stays whole (see
+`_skipping_scan`).
 
-Two layouts make this fast on XLA:CPU (measured at 320 x 240 / 50k Gaussians on the 2-core
-machine: compositor forward+backward 530 -> 276 ms, experiments/bench_render.py):
+Two layouts make this fast on XLA:CPU (together they about halve the compositor's
+forward+backward at 320 x 240 / 50k Gaussians; experiments/bench_render.py):
 - software pipelining: step k gets slot k's alpha (backward: its masked Gaussian factor) in the
   carry and computes slot k+1's. A loop-carried value is materialised once; computed inside the
   step, XLA re-derived it inside every fusion reading it (each colour channel, each pixel sum).

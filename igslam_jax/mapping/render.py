@@ -1,6 +1,6 @@
 """Public rasterizer API: `render(gaussians, viewmat, intrinsics, ...) -> RenderOutput`.
 
-Inria / MonoGS semantics (specs/mapping.md 2): black background, unnormalised depth sum(w z),
+Inria / MonoGS semantics (the rasterizer IG-SLAM trains with): black background, unnormalised depth sum(w z),
 accumulated alpha, 16 x 16 tiles (Inria's 3-sigma tile rectangle decides which pixels a Gaussian
 may touch). Compositing runs on BLOCK x BLOCK pixel blocks, each over the `k_tile` nearest (by
 camera z) Gaussians that reach alpha >= 1/255 somewhere in it (exactly Inria's image whenever

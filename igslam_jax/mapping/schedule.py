@@ -1,4 +1,4 @@
-"""Position learning-rate decay (paper Eq. decay; specs/mapping.md 1.2, 12.8).
+"""Position learning-rate decay (the paper's log-linear decay; docs/design.md, "Where we depart").
 
 lr(n) = exp((1 - t) ln lr_i + t ln lr_f), t = clip(n / tau, 0, 1). A pure function of traced
 `Hyper` leaves with no Python branching on their values, so `jax.vmap` over a batch of `Hyper`

@@ -1,4 +1,4 @@
-"""Pallas tile rasterizer: forward and backward kernels behind a custom_vjp (specs/mapping.md 4.4)."""
+"""Pallas tile rasterizer: forward and backward kernels behind a custom_vjp (GPU backend)."""
 
 from igslam_jax.kernels.rasterize.api import default_interpret, rasterize_tiles, tile_overflow
 

@@ -1,4 +1,4 @@
-"""The Pallas rasterizer behind a `custom_vjp` (specs/mapping.md 3.5, 4.4).
+"""The Pallas rasterizer behind a `custom_vjp` (Pallas kernels are not differentiable by JAX).
 
 `rasterize_tiles(feats, pairs, ...)` composites per-Gaussian features over the CSR pair list of
 `binning.sort_pairs`: it gathers the pair records in sorted order (XLA), runs the forward kernel,

@@ -1,4 +1,4 @@
-"""Pallas backward tile compositor: back-to-front gradient recurrences (specs/mapping.md 3.1).
+"""Pallas backward tile compositor: back-to-front gradient recurrences of alpha compositing.
 
 Same grid as the forward kernel. A program walks its tile's records from the last contributor
 (the maximum of the forward's per-pixel `last`) back to the first, in CHUNK-aligned chunks,

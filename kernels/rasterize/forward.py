@@ -1,4 +1,4 @@
-"""Pallas forward tile compositor (specs/mapping.md 2.5, 4.4).
+"""Pallas forward tile compositor (Inria's per-pixel front-to-back loop, one program per tile).
 
 Grid: one program per 16 x 16 tile (a `vmap` over views adds a leading grid axis). A program owns
 the tile's P = tile² pixels as vectors and walks its depth-sorted CSR pair range front to back in
@@ -77,7 +77,7 @@ def zero_fill(ref, lo, hi, rows: int | None = None):
 
     Wide stores matter for the padding the last tile owns (E_PAD - pairs slots): in interpret
     mode every store copies the whole output, so CHUNK-wide stores made the backward quadratic
-    in E_PAD (measured: 5.3 s vs 0.23 s per render for an 8k-slot buffer at 32 x 24).
+    in E_PAD (docs/benchmarks.md, "Rasterizer").
     """
     size = ref.shape[-1]
     width = min(ZERO_WIDTH, 1 << (size.bit_length() - 1))  # a power of two (Triton) <= size

@@ -1,7 +1,7 @@
 """Writers of tiny on-disk sequences in the exact dataset formats, plus test-content generators.
 
 Every writer takes RGB uint8 colour (N, H, W, 3), depth in metres (N, H, W) and camera-to-world
-poses (N, 4, 4) and lays them out as the real dataset does (specs/ecosystem.md 1.2-1.5). Depth
+poses (N, 4, 4) and lays them out as the real dataset does (TUM, Replica, ScanNet, EuRoC). Depth
 is stored as round(depth * scale) in uint16, so depth given as k / scale round-trips exactly.
 Quaternions are written with scipy (independent of igslam_jax.io.trajectory).
 """

@@ -19,7 +19,7 @@ from igslam_jax.data.preprocess import (
 from igslam_jax.data.registry import open_dataset
 from igslam_jax.errors import UserError
 
-# cam0 -> body, typed from specs/ecosystem.md 1.5 (checks the built-in constant too)
+# cam0 -> body, typed from EuRoC's mav0/cam0/sensor.yaml `T_BS` (checks the built-in constant too)
 SPEC_T_BS = onp.array(
     [
         [0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975],

@@ -62,7 +62,7 @@ def test_analytic_jacobians_match_jacfwd(x64):
 
 
 def test_jacobians_match_closed_form_and_adjoint_identity(x64):
-    """Spec §5.3 formulas, written out in numpy from the transformed point."""
+    """DROID's closed-form BA Jacobians, written out in numpy from the transformed point."""
     poses, disps = _problem(1)
     ii, jj = jnp.array([0, 2]), jnp.array([1, 3])
     out = _reproject(poses, disps, jnp.asarray(INTR), ii, jj, jacobians=True)

@@ -1,12 +1,12 @@
 """`igslam map --set mapping.backend=pallas` against the reference backend on one tiny synthetic
 setting (the synthetic config's dense insertion, which renders the map to find uncovered pixels,
 one pyramid level): the Pallas kernels (interpret mode on CPU) must give the same Gaussian count
-and the same PSNR within 0.02 dB (measured 2026-12-17: 374 Gaussians each, PSNR equal to 1e-5).
+and the same PSNR within 0.02 dB (they agree to about 1e-5 dB; docs/benchmarks.md).
 
 k_tile 256 so that no block of the reference drops candidates (the Pallas backend composites
-every pair; with k_tile 64 the two maps differed: 362 / 374 Gaussians, 15.8 / 17.8 dB). The
-3-level pyramid of the official insertion tripled the compiled render programs (the mapping
-cycle compiled in 21.5 s instead of 10.9 s) without testing anything backend-specific."""
+every pair; with k_tile 64 the reference drops candidates and the two maps differ). The
+3-level pyramid of the official insertion would triple the compiled render programs (about
+twice the mapping cycle's compile time) without testing anything backend-specific."""
 
 from __future__ import annotations
 

@@ -1,6 +1,7 @@
 """Brute-force numpy oracle for the rasterizer: all pixels x all Gaussians, no tiles, float64.
 
-Independent re-derivation of specs/mapping.md 2.3-2.5: per-Gaussian loop for the projection,
+Independent re-derivation of the Inria rasterizer (preprocess, binning, compositing):
+per-Gaussian loop for the projection,
 global depth order, one sequential front-to-back loop over Gaussians (vectorised over pixels)
 with the Inria rules, and the "pixel's tile inside the Gaussian's tile rectangle" mask.
 Optionally keeps, per 8 x 8 block, only the `k_tile` nearest Gaussians listed for it (tile

@@ -1,4 +1,4 @@
-"""Covariance mask vs an independent scipy.ndimage construction (specs/mapping.md 12.6)."""
+"""Covariance mask vs an independent scipy.ndimage construction of the official mask_utils."""
 
 from __future__ import annotations
 
