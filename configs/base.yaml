@@ -32,7 +32,7 @@ tracking:
 mapping:
   backend: auto                # pallas on a GPU, reference on CPU; or reference | pallas
   window_size: 5
-  random_views: 2
+  random_views: 2              # older mapped keyframes per iteration, at the level's size
   iters_per_level: 8
   pyramid_scales: [0.64, 0.8, 1.0]
   theta_base: 128.0
