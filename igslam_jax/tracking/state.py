@@ -65,7 +65,12 @@ class TrackerState:
         edges: `EdgeBuffer` of the local (frontend) graph, capacity E_MAX.
         net: (E_MAX, h, w, C_NET) update-operator hidden state per edge (C_NET = 0 for the
             matcher).
-        last_image: (H, W, 3) float32 previous input frame (identical-frame detection).
+        last_image: (H, W, 3) float32 previous input frame (identical-frame detection, and the
+            keyframe of last resort, see `track.track_step`).
+        last_features: `operator.FrameFeatures` of the previous input frame.
+        last_tstamp: () float32 its timestamp.
+        last_flow: () float32 its motion-filter flow when it was trusted and did not become a
+            keyframe, else 0.
         initialized: () bool, the warmup initialisation has run.
         frames: () int32 frames seen.
         last_global: () int32 keyframe count at the last global BA.
@@ -76,6 +81,9 @@ class TrackerState:
     edges: EdgeBuffer
     net: jax.Array
     last_image: jax.Array
+    last_features: Any
+    last_tstamp: jax.Array
+    last_flow: jax.Array
     initialized: jax.Array
     frames: jax.Array
     last_global: jax.Array

@@ -40,6 +40,7 @@ from igslam_jax.tracking.state import TrackerState, init_keyframes, to_uint8
 
 BLANK_STD = 1e-3  # image standard deviation below which a frame is blank
 DUPLICATE_TOL = 1e-6  # max |Δ| to the previous frame below which it is a duplicate
+FALLBACK_SHARE = 0.5  # share of motion_thresh the previous frame must have moved (fallback)
 LOST_MATCHED = 0.25  # matched share of the new keyframe's edges below which tracking is lost
 
 COUNTERS = (
@@ -81,6 +82,9 @@ def init_state(cfg: SlamConfig, params: Any = None) -> TrackerState:
         edges=init_edges(e_max, h, w),
         net=jnp.zeros((e_max, h, w, operator.hidden_channels(tc.update_operator)), jnp.float32),
         last_image=blank,
+        last_features=feats,
+        last_tstamp=jnp.zeros((), jnp.float32),
+        last_flow=jnp.zeros((), jnp.float32),
         initialized=jnp.zeros((), bool),
         frames=jnp.zeros((), jnp.int32),
         last_global=jnp.zeros((), jnp.int32),
@@ -171,18 +175,30 @@ def track_step(
     feat_kf = jax.tree_util.tree_map(lambda x: x[last], state.kf.features)
     dec = motion_filter.motion_filter(kind, params, feat_kf, feats, hyper.motion_thresh, image_ok)
     first = (count == 0) & image_ok
-    want = first | ((count > 0) & dec.is_keyframe)
+    # Keyframe of last resort: a frame that moved too far to match the last keyframe (fast
+    # motion, a blur) while the previous frame still matched it and had moved on: the previous
+    # frame becomes the keyframe, so that the next frames are matched against a closer one
+    # instead of being skipped until the camera comes back.
+    fallback = (
+        (count > 0) & dec.skipped & image_ok & ~duplicate
+        & (state.last_flow >= FALLBACK_SHARE * hyper.motion_thresh)
+    )  # fmt: skip
+    want = first | ((count > 0) & dec.is_keyframe) | fallback
     room = count < kf_max
     insert = want & room & ~no_frame
+    new_feats = _select(fallback, state.last_features, feats)
+    new_image = jnp.where(fallback, state.last_image, image)
+    new_tstamp = jnp.where(fallback, state.last_tstamp, tstamp)
+    new_frame = state.frames - fallback.astype(jnp.int32)
 
     def add_keyframe(st: TrackerState) -> tuple[TrackerState, jax.Array]:
-        kf = frontend.insert_keyframe(st.kf, feats, to_uint8(image), tstamp, st.frames)
+        kf = frontend.insert_keyframe(st.kf, new_feats, to_uint8(new_image), new_tstamp, new_frame)
         # Once the keyframes have depth, start the new one at its motion-only pose against the
         # last keyframe (as the trajectory filler does), not at the last keyframe's pose: its
         # edges then start near their targets, well inside the matcher's capture range.
         pose = jax.lax.cond(
             st.initialized,
-            lambda: filler.fill_frame(st.kf, feats, st.frames, params, hyper, cfg=cfg),
+            lambda: filler.fill_frame(st.kf, new_feats, new_frame, params, hyper, cfg=cfg),
             lambda: kf.poses[count],
         )
         kf = dataclasses.replace(kf, poses=kf.poses.at[count].set(pose))
@@ -198,7 +214,7 @@ def track_step(
         )
         ok = _finite(new) & (
             ~new.initialized
-            | (_new_kf_matched(new, operator.matchable(kind, feats)) > LOST_MATCHED)
+            | (_new_kf_matched(new, operator.matchable(kind, new_feats)) > LOST_MATCHED)
             | ~st.initialized
         )
         new = _select(ok, new, st_before)
@@ -237,6 +253,9 @@ def track_step(
         metrics=metrics,
         frames=state.frames + (~no_frame).astype(jnp.int32),
         last_image=jnp.where(no_frame, state.last_image, image),
+        last_features=_select(no_frame, state.last_features, feats),
+        last_tstamp=jnp.where(no_frame, state.last_tstamp, tstamp),
+        last_flow=jnp.where(no_frame, state.last_flow, jnp.where(insert, 0.0, dec.flow)),
     )
     out = dict(
         pose=state.kf.poses[jnp.maximum(state.kf.count - 1, 0)],

@@ -83,3 +83,28 @@ def test_bad_input_is_reported_and_tracking_continues(run):
     assert any(bool(o["is_keyframe"]) for o in outs[22:]) or int(m["kf_overflow"]) > 0
     for o in outs:
         assert onp.all(onp.isfinite(o["pose"]))
+
+
+def test_previous_frame_becomes_keyframe_when_the_current_one_cannot_be_matched(run):
+    """Frame 1 moved (more than half the threshold, not a keyframe); frame 2 cannot be matched
+    to the keyframe (a view turned upside down): frame 1 becomes the keyframe, frame 2 is
+    skipped. Without the fallback the last keyframe would never move on."""
+    step = run[0]
+    cfg = load_config(None, OVERRIDES)
+    ds = SyntheticDataset(cfg, cache_dir=None)
+    img0, img1 = ds[0].image, ds[4].image
+    feats = [track.operator.encode("matcher", None, im) for im in (img0, img1)]
+    flow = float(track.motion_filter.motion_filter("matcher", None, *feats, 1e9, True).flow)
+    assert flow > 0
+    hyper = load_config(None, [*OVERRIDES, f"hyper.motion_thresh={1.5 * flow}"]).hyper.to_hyper()
+    state = track.init_state(cfg)
+    outs = []
+    for t, img in enumerate((img0, img1, onp.ascontiguousarray(img0[::-1, ::-1]))):
+        state, out = step(state, img, onp.float32(t / 6.0), None, hyper)
+        outs.append(jax.device_get(out))
+    assert [bool(o["is_keyframe"]) for o in outs] == [True, False, True]
+    assert bool(outs[2]["skipped"])
+    kf = jax.device_get(state.kf)
+    assert int(kf.count) == 2
+    onp.testing.assert_array_equal(kf.frame[:2], [0, 1])
+    onp.testing.assert_array_equal(kf.images[1], onp.asarray(track.to_uint8(img1)))
