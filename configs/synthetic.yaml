@@ -18,7 +18,7 @@ camera:
   png_depth_scale: 5000.0
 mapping:
   # Tuned for `igslam map` (GT poses + depth, 25 keyframes) on a 2-core CPU; base.yaml keeps the
-  # official values. Each deviation, measured on the 25-keyframe run (specs: mapping.md 12.5):
+  # official values. Each deviation, measured on the 25-keyframe run:
   # - the official sparse init (theta 17/52/102, sigma 0.11-0.14 x RMS-NN, opacity 0.5) covers
   #   the image only after long training (4 it/level, beta 300: ~19 dB). Instead: one dense
   #   insertion per keyframe at full resolution (theta 2, sigma = pixel_scale sqrt(theta) z/f,

@@ -1,4 +1,4 @@
-"""`droid.pth` → flax parameters, and the orbax checkpoint that holds them (spec §3.6–3.7).
+"""`droid.pth` → flax parameters, and the orbax checkpoint that holds them.
 
 The converter strips the DDP prefix `module.`, keeps the first 2 output channels of the 3-channel
 `update.delta.2` / `update.weight.2` heads, and transposes conv kernels OIHW → HWIO. Torch key

@@ -1,4 +1,4 @@
-"""All-pairs correlation pyramid and its radius-r bilinear lookup (tracking spec §3.2).
+"""All-pairs correlation pyramid and its radius-r bilinear lookup, as DROID's CUDA `corr` kernels.
 
 Generic over the feature source: the DROID network feeds `fnet` features (C = 128, `scale` =
 1/16 as the reference), the weight-free matcher can feed any (E, h, w, C) features.

@@ -1,4 +1,4 @@
-"""The weight-free update operator `matcher` (DESIGN §4, specs/matcher.md).
+"""The weight-free update operator `matcher`.
 
 Same interface as DROID's update operator: for every grid pixel of each edge (i → j) it returns a
 flow revision Δ (target = coords1 + Δ, 1/8-grid px) and a 2-channel confidence weight in [0, 1],

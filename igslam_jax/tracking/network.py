@@ -1,4 +1,4 @@
-"""The DROID network in flax linen, NHWC (tracking spec §2.1, §3.1, §3.3).
+"""The DROID network in flax linen, NHWC: feature and context encoders, ConvGRU update operator.
 
 Modules are pure descriptions; the parameters live outside as a pytree (the SLAM state carries
 it) with this layout, mirroring the `droid.pth` keys (`.<index>` becomes `_<index>`):
@@ -34,7 +34,7 @@ ETA_SCALE = 0.01
 
 
 def _conv(features: int, k: int, stride: int = 1, name: str | None = None) -> nn.Conv:
-    """k×k conv with bias and explicit symmetric padding k//2 (never 'SAME', spec §3.7)."""
+    """k×k conv with bias and explicit symmetric padding k//2 (never 'SAME': DROID pads explicitly, and 'SAME' differs for strided convs)."""
     p = k // 2
     return nn.Conv(features, (k, k), strides=stride, padding=((p, p), (p, p)), name=name)
 
@@ -51,7 +51,7 @@ def instance_norm(x: jax.Array, eps: float = 1e-5) -> jax.Array:
 
 
 def normalize_image(image: jax.Array) -> jax.Array:
-    """ImageNet normalization of an RGB image in [0, 1] (spec §2.1).
+    """ImageNet normalization of an RGB image in [0, 1].
 
     Args:
         image: (..., H, W, 3) RGB in [0, 1].
@@ -62,7 +62,7 @@ def normalize_image(image: jax.Array) -> jax.Array:
 
 
 class ResBlock(nn.Module):
-    """Residual block: two 3×3 convs, 1×1 strided shortcut when stride ≠ 1 (spec §3.1)."""
+    """Residual block: two 3×3 convs, 1×1 strided shortcut when stride ≠ 1."""
 
     features: int
     stride: int
@@ -97,7 +97,7 @@ class BasicEncoder(nn.Module):
 
 
 class ConvGRU(nn.Module):
-    """ConvGRU with a global-context gate (spec §3.3 step 3); hidden size 128."""
+    """ConvGRU with a global-context gate; hidden size 128."""
 
     hidden: int = 128
 
@@ -121,7 +121,7 @@ class ConvGRU(nn.Module):
 
 
 class GraphAgg(nn.Module):
-    """Per-source-frame damping and upsampling mask (spec §3.3 step 6).
+    """Per-source-frame damping and upsampling mask.
 
     The scatter-mean over edges sharing a source frame is a static-shape `segment_sum` over the
     fixed edge capacity; invalid edges contribute nothing.
@@ -151,7 +151,7 @@ class GraphAgg(nn.Module):
 
 
 class UpdateModule(nn.Module):
-    """DROID's update operator: encoders, ConvGRU, flow/weight heads, GraphAgg (spec §3.3)."""
+    """DROID's update operator: encoders, ConvGRU, flow/weight heads, GraphAgg."""
 
     num_frames: int
 
@@ -265,7 +265,7 @@ def encode_context(params: Params, images: jax.Array) -> tuple[jax.Array, jax.Ar
 
 
 def motion_features(coords0: jax.Array, coords1: jax.Array, target: jax.Array) -> jax.Array:
-    """Motion input of the update operator: [coords1 − coords0, target − coords1] (spec §3.3).
+    """Motion input of the update operator: [coords1 − coords0, target − coords1].
 
     Args:
         coords0: (h, w, 2) or (E, h, w, 2) pixel grid (x, y) of the source frame.

@@ -1,16 +1,17 @@
 """The update-operator interface: one factor graph, BA and covariance for two implementations.
 
-DESIGN §4. `cfg.tracking.update_operator` selects (statically):
+The system must track well without DROID's learned weights (which cannot be shipped), so the
+update operator is an interface; `cfg.tracking.update_operator` selects (statically):
 
 * `matcher` (default, no weights): `igslam_jax.tracking.matcher` — correlation search + LK
   refinement on training-free features; no hidden state (`C_NET = 0`), no upsampling mask
   (depth maps are upsampled bilinearly), damping from `matcher_damping`. Its weights are
   multiplied by a Cauchy factor of each revision against the edge's median revision
-  (`robust_weight`, `tracking.robust_k`, default 3): matcher outliers keep a high confidence,
-  and on the synthetic scene this factor takes the ATE from 2.3 cm to 0.16 cm.
+  (`robust_weight`, `tracking.robust_k`, default 3): matcher outliers keep a high confidence
+  otherwise, and BA would follow them.
 * `droid`: the flax port of DROID (`igslam_jax.tracking.network`) with converted weights; the
   correlation pyramid of every edge is rebuilt from the stored `fnet` features at each call
-  (spec §3.2), hidden state per edge (C_NET = 128), convex upsampling mask per source frame.
+  (as DROID does), hidden state per edge (C_NET = 128), convex upsampling mask per source frame.
 
 Both return, for every edge (i → j) of a fixed-capacity list, a flow revision Δ (new BA target
 `coords1 + Δ`), a 2-channel confidence weight, and per source frame the damping η and the

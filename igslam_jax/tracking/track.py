@@ -269,7 +269,7 @@ def track_step(
 
 
 def finish(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig) -> TrackerState:
-    """Final global BA (§7.1) when the buffer was initialised."""
+    """Final global BA over every keyframe, when the buffer was initialised."""
     return jax.lax.cond(
         state.initialized,
         lambda s: backend.global_ba(s, params, hyper, cfg=cfg),

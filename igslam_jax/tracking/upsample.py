@@ -1,12 +1,12 @@
 """Upsampling of 1/8-resolution maps to full resolution.
 
-`convex_upsample` is DROID's `cvx_upsample` (tracking spec §3.4): every full-resolution pixel is a
+`convex_upsample` is DROID's `cvx_upsample`: every full-resolution pixel is a
 softmax-weighted convex combination of the 3×3 coarse neighbourhood around its coarse pixel, with
 zero padding outside the image (so borders shrink toward 0, as in the reference). The mask comes
 from the update operator's GraphAgg (`upmask`, 576 = 9·8·8 channels for factor 8).
 
 `bilinear_upsample` is the mask-free fallback (weight-free matcher). It follows the BA grid
-convention of spec §2.2: coarse pixel (u, v) sits at full-resolution coordinate (8u, 8v), so full
+convention: coarse pixel (u, v) sits at full-resolution coordinate (8u, 8v), so full
 pixel X samples coarse coordinate X/8, clamped to the coarse image.
 """
 

@@ -1,4 +1,4 @@
-"""droid.pth conversion: key/shape coverage (spec §3.6), errors, reader, orbax round trip."""
+"""droid.pth conversion: key/shape coverage, errors, reader, orbax round trip."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from igslam_jax.tracking.convert import (
     save_params,
 )
 
-# spec §3.6, group totals as stored (3-channel heads)
+# droid.pth group totals as stored (3-channel heads)
 GROUP_TOTALS = {
     "fnet": 714_560,
     "cnet": 731_072,

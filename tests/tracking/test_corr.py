@@ -1,4 +1,4 @@
-"""Correlation pyramid and lookup against direct dot products (spec §3.2, §11)."""
+"""Correlation pyramid and lookup against direct dot products."""
 
 from __future__ import annotations
 

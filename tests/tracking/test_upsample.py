@@ -1,4 +1,4 @@
-"""Convex and bilinear upsampling against naive numpy loops (spec §3.4, §2.2)."""
+"""Convex and bilinear upsampling against naive numpy loops."""
 
 from __future__ import annotations
 

@@ -1,6 +1,7 @@
-"""A PyTorch definition of the DROID network, written from tracking spec §3 (tests only, CPU).
+"""A PyTorch definition of the DROID network, written independently of the flax port from DROID's
+architecture (tests only, CPU).
 
-Module attribute names and `nn.Sequential` indices reproduce the `droid.pth` keys of §3.6 (with
+Module attribute names and `nn.Sequential` indices reproduce the `droid.pth` keys (with
 the 3-output-channel delta/weight heads of the released checkpoint, sliced to 2 on output), so
 `DroidNet().state_dict()` prefixed with `module.` is a synthetic `droid.pth`. Layouts are NCHW;
 the correlation uses `grid_sample`, an implementation independent of the JAX one.
