@@ -5,10 +5,13 @@ frozen, hashable dataclasses that `jit` closes over: changing one recompiles. Ev
 ablation may sweep lives in `Hyper`, a pytree of float32 scalars: `jax.vmap` over a batch of
 `Hyper` runs many ablations in one compiled program.
 
+Each `Hyper` knob is declared once, as a field of `HyperConfig` (the YAML `hyper:` section,
+with its default); `Hyper` is derived from those fields.
+
 YAML files in `configs/` hold one file per dataset or scene. A file may name a parent with
 `inherit_from: other.yaml` (resolved relative to the file, recursively); its keys are merged
-over the parent's. `--set a.b=value` overrides any key after loading. Unknown keys and values of
-the wrong type are `UserError`s naming the key.
+over the parent's. `--set a.b=value` overrides any key after loading. Unknown keys, values of
+the wrong type and inconsistent values (`validate`) are `UserError`s naming the key.
 
 Traced vs static (jaxls habit):
 
@@ -45,7 +48,7 @@ class CameraConfig:
     """Raw camera and the working (output) geometry, as the DROID-family `cam:` block.
 
     The loader resizes the raw image to (H_out + 2 H_edge) x (W_out + 2 W_edge), scales the
-    intrinsics per axis, then crops H_edge / W_edge pixels from each side (specs/tracking.md 2.2).
+    intrinsics per axis, then crops H_edge / W_edge pixels from each side.
     """
 
     H: int = 480  # raw image height (pixels)
@@ -102,7 +105,7 @@ class DataConfig:
 
     dataset: str = "synthetic"  # synthetic | tum | replica | scannet | euroc | folder | video
     path: str = ""  # dataset root (folder with the dataset's own layout)
-    start_idx: int = 0  # first frame of the associated list (EuRoC clipping, specs 1.5)
+    start_idx: int = 0  # first frame of the associated list (e.g. EuRoC's published clips)
     stride: int = 1  # take every stride-th frame
     max_frames: int = 0  # 0 = all frames
     frame_rate: float = 32.0  # TUM association thinning (keep frames > 1/frame_rate s apart)
@@ -113,7 +116,7 @@ class DataConfig:
 
 @dataclasses.dataclass(frozen=True)
 class TrackingConfig:
-    """DROID-style frontend and backend; values from IG-SLAM's configs (specs/tracking.md 6.9)."""
+    """DROID-style frontend and backend; defaults are the values of IG-SLAM's configs."""
 
     update_operator: str = "matcher"  # matcher (weight-free) | droid (converted weights)
     weights: str = ""  # orbax checkpoint from `igslam convert-weights`
@@ -123,7 +126,7 @@ class TrackingConfig:
     frontend_radius: int = 2
     frontend_nms: int = 1
     frontend_thresh: float = 25.0  # proximity edge distance threshold
-    max_factors: int = 100  # E_MAX of the frontend graph
+    max_factors: int = 100  # active edges per local-BA update (E_MAX = 2x: active + inactive)
     max_age: int = 25
     beta: float = 0.75  # frame-distance translation/rotation mix
     init_iters: int = 8  # GRU steps per init stage
@@ -146,7 +149,7 @@ class TrackingConfig:
 
 @dataclasses.dataclass(frozen=True)
 class MappingConfig:
-    """IG-SLAM mapper; values from the official code (specs/mapping.md 12.2, 12.15)."""
+    """IG-SLAM mapper; defaults are the values of the official code."""
 
     backend: str = "auto"  # auto (pallas on GPU, reference on CPU) | reference | pallas
     g_max: int = 200_000  # G_MAX: Gaussian capacity
@@ -154,7 +157,7 @@ class MappingConfig:
     tile: int = 16
     near: float = 0.01  # near plane (m)
     window_size: int = 5  # last N keyframes
-    random_views: int = 2  # random older mapped keyframes per iteration (full resolution)
+    random_views: int = 2  # random older mapped keyframes per iteration (at the level's size)
     iters_per_level: int = 8  # mapping_itr_num, per pyramid level
     pyramid_scales: tuple[float, ...] = (0.64, 0.8, 1.0)  # coarse to fine
     theta_base: float = 128.0  # sampling factor; level L uses theta_base / 1.25**(L**2)
@@ -187,7 +190,7 @@ class MappingConfig:
 
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
-    """Evaluation protocol (specs/ecosystem.md 2)."""
+    """Evaluation protocol: which frames are scored and how the trajectory is aligned."""
 
     every: int = 5  # every 5th frame ...
     skip_keyframes: bool = True  # ... skipping (mapped) keyframes
@@ -203,67 +206,44 @@ class RunConfig:
     checkpoint_every: int = 50  # frames between checkpoints (0 = only at the end)
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Hyper:
-    """Traced, vmappable knobs (float32 scalars, or a leading batch axis under vmap)."""
-
-    lr_means_init: jax.Array  # 1.6e-4 x spatial_lr_scale 6 = 9.6e-4 (code)
-    lr_means_final: jax.Array  # 1.6e-6 x 6 = 9.6e-6
-    lr_tau: jax.Array  # decay constant tau (global iterations)
-    lr_colors: jax.Array  # RGB colour (f_dc 2.5e-3 x C0 = 7.05e-4)
-    lr_opacities: jax.Array
-    lr_scales: jax.Array  # 1e-3 x 6
-    lr_quats: jax.Array
-    alpha: jax.Array  # colour weight of the mapping loss
-    ba_lm: jax.Array  # local BA damping
-    ba_ep: jax.Array
-    global_lm: jax.Array  # global BA damping
-    global_ep: jax.Array
-    motion_thresh: jax.Array  # motion filter mean flow (1/8-grid pixels)
-    keyframe_thresh: jax.Array  # redundant-keyframe distance
-
-
-HYPER_DEFAULTS: dict[str, float] = {
-    "lr_means_init": 9.6e-4,
-    "lr_means_final": 9.6e-6,
-    "lr_tau": 3000.0,
-    "lr_colors": 7.05e-4,
-    "lr_opacities": 5e-2,
-    "lr_scales": 6e-3,
-    "lr_quats": 1e-3,
-    "alpha": 0.5,
-    "ba_lm": 1e-4,
-    "ba_ep": 0.1,
-    "global_lm": 1e-4,
-    "global_ep": 0.1,
-    "motion_thresh": 4.0,
-    "keyframe_thresh": 4.0,
-}
-
-
 @dataclasses.dataclass(frozen=True)
 class HyperConfig:
-    """Static (hashable) record of the Hyper values as read from YAML; `to_hyper()` traces them."""
+    """The swept knobs: one field per knob with its default, as read from the YAML `hyper:`
+    section. Static and hashable; `to_hyper()` gives the traced `Hyper` with the same fields."""
 
-    lr_means_init: float = HYPER_DEFAULTS["lr_means_init"]
-    lr_means_final: float = HYPER_DEFAULTS["lr_means_final"]
-    lr_tau: float = HYPER_DEFAULTS["lr_tau"]
-    lr_colors: float = HYPER_DEFAULTS["lr_colors"]
-    lr_opacities: float = HYPER_DEFAULTS["lr_opacities"]
-    lr_scales: float = HYPER_DEFAULTS["lr_scales"]
-    lr_quats: float = HYPER_DEFAULTS["lr_quats"]
-    alpha: float = HYPER_DEFAULTS["alpha"]
-    ba_lm: float = HYPER_DEFAULTS["ba_lm"]
-    ba_ep: float = HYPER_DEFAULTS["ba_ep"]
-    global_lm: float = HYPER_DEFAULTS["global_lm"]
-    global_ep: float = HYPER_DEFAULTS["global_ep"]
-    motion_thresh: float = HYPER_DEFAULTS["motion_thresh"]
-    keyframe_thresh: float = HYPER_DEFAULTS["keyframe_thresh"]
+    lr_means_init: float = 9.6e-4  # 1.6e-4 x spatial_lr_scale 6 (code)
+    lr_means_final: float = 9.6e-6  # 1.6e-6 x 6
+    lr_tau: float = 3000.0  # decay constant tau (global iterations)
+    lr_colors: float = 7.05e-4  # RGB colour (f_dc 2.5e-3 x C0)
+    lr_opacities: float = 5e-2
+    lr_scales: float = 6e-3  # 1e-3 x 6
+    lr_quats: float = 1e-3
+    alpha: float = 0.5  # colour weight of the mapping loss
+    ba_lm: float = 1e-4  # local BA damping
+    ba_ep: float = 0.1
+    global_lm: float = 1e-4  # global BA damping
+    global_ep: float = 0.1
+    motion_thresh: float = 4.0  # motion filter mean flow (1/8-grid pixels)
+    keyframe_thresh: float = 4.0  # redundant-keyframe distance
 
     def to_hyper(self, **overrides: float) -> Hyper:
+        """The traced knobs: these values (or `overrides` by name) as float32 scalars."""
         values = {**dataclasses.asdict(self), **overrides}
         return Hyper(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+
+
+Hyper = jax.tree_util.register_dataclass(
+    dataclasses.make_dataclass(
+        "Hyper",
+        [(f.name, jax.Array) for f in dataclasses.fields(HyperConfig)],
+        frozen=True,
+        namespace={
+            "__doc__": "Traced, vmappable knobs: the fields of `HyperConfig` as float32 scalars "
+            "(or with a leading batch axis under vmap).",
+            "__module__": __name__,
+        },
+    )
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -446,7 +426,65 @@ def load_config(
 
     With no path, the built-in synthetic scene's config (`configs/synthetic.yaml`) is used.
     """
-    return config_from_dict(config_doc(path, overrides))
+    cfg = config_from_dict(config_doc(path, overrides))
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg: SlamConfig) -> None:
+    """Raise a one-line UserError naming the key of the first inconsistent value of `cfg`.
+
+    Only what the config decides on its own (choices, ranges, capacities against windows);
+    what depends on the data (frame counts, image sizes) is checked where the data is read.
+    H_out / W_out = 0 (chosen from the frames) passes.
+    """
+    # imported here: these modules import this one
+    from igslam_jax.eval.ate import EVAL_ALIGN, check_alignment
+    from igslam_jax.mapping.init import INIT_SCALES
+    from igslam_jax.mapping.mapper import INSERT_MASKS
+    from igslam_jax.mapping.render import BACKENDS
+    from igslam_jax.tracking.frontend import WINDOW_MARGIN
+    from igslam_jax.tracking.operator import OPERATORS
+
+    cam, tc, mc = cfg.camera, cfg.tracking, cfg.mapping
+    if cam.H_out % 8 or cam.W_out % 8:
+        raise UserError(
+            f"config keys 'camera.H_out/W_out': must be multiples of 8, got {cam.H_out}x{cam.W_out}"
+        )
+    if tc.update_operator not in OPERATORS:
+        raise UserError(
+            f"config key 'tracking.update_operator': expected one of {', '.join(OPERATORS)}, "
+            f"got {tc.update_operator!r}"
+        )
+    if tc.update_operator == "droid" and not tc.weights:
+        raise UserError("config key 'tracking.weights': empty; the droid operator needs one")
+    if tc.kf_max < tc.frontend_window + WINDOW_MARGIN:
+        raise UserError(
+            f"config key 'tracking.kf_max': must be >= frontend_window + {WINDOW_MARGIN}"
+            f" = {tc.frontend_window + WINDOW_MARGIN}, got {tc.kf_max}"
+        )
+    if tc.warmup < 4 or tc.warmup > tc.frontend_window:
+        raise UserError(
+            f"config key 'tracking.warmup': must be in [4, frontend_window], got {tc.warmup}"
+        )
+    if mc.thetas and len(mc.thetas) != len(mc.pyramid_scales):
+        raise UserError(
+            f"config key 'mapping.thetas': {len(mc.thetas)} values for "
+            f"{len(mc.pyramid_scales)} pyramid scales"
+        )
+    if any(not t >= 1.0 for t in mc.thetas):
+        raise UserError(f"config key 'mapping.thetas': values must be >= 1, got {mc.thetas}")
+    if mc.init_scale not in INIT_SCALES:
+        raise UserError(f"config key 'mapping.init_scale': expected one of {INIT_SCALES}")
+    if mc.insert_mask not in INSERT_MASKS:
+        raise UserError(f"config key 'mapping.insert_mask': expected one of {INSERT_MASKS}")
+    if not 0.0 < mc.init_opacity < 1.0:
+        raise UserError("config key 'mapping.init_opacity': must be in (0, 1)")
+    if mc.backend not in BACKENDS:
+        raise UserError(f"config key 'mapping.backend': expected one of {BACKENDS}")
+    if cfg.eval.every < 1:
+        raise UserError(f"config key 'eval.every': must be >= 1, got {cfg.eval.every}")
+    check_alignment(cfg.eval.align, EVAL_ALIGN)
 
 
 def config_to_dict(cfg: Any) -> dict:

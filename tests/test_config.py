@@ -12,6 +12,7 @@ import pytest
 from igslam_jax.config import (
     CONFIG_DIR,
     Hyper,
+    HyperConfig,
     SlamConfig,
     config_from_dict,
     config_to_dict,
@@ -32,7 +33,7 @@ def test_every_shipped_config_loads(name):
 
 
 def test_replica_intrinsics_at_working_resolution():
-    # specs/mapping.md 12.2: Replica fx 320, fy 282.35, cx 319.73, cy 159.76 at 640x320
+    # IG-SLAM's Replica working camera: fx 320, fy 282.35, cx 319.73, cy 159.76 at 640x320
     fx, fy, cx, cy = load_config(CONFIG_DIR / "replica.yaml").camera.intrinsics_out()
     assert (round(fx, 2), round(fy, 2), round(cx, 2), round(cy, 2)) == (
         320.0,
@@ -66,9 +67,8 @@ def test_inheritance_chain(tmp_path):
 
 
 def test_set_overrides_any_key():
-    cfg = load_config(
-        None, ["camera.fx=100.5", "mapping.pyramid_scales=[0.5, 1.0]", "hyper.alpha=0.25"]
-    )
+    sets = ["camera.fx=100.5", "mapping.pyramid_scales=[0.5, 1.0]", "mapping.thetas=[]"]
+    cfg = load_config(None, [*sets, "hyper.alpha=0.25"])
     assert cfg.camera.fx == 100.5
     assert cfg.mapping.pyramid_scales == (0.5, 1.0)
     assert float(cfg.hyper.to_hyper().alpha) == 0.25
@@ -148,3 +148,40 @@ def test_program_config_keeps_what_programs_read():
         dataclasses.replace(base, mapping=dataclasses.replace(base.mapping, g_max=10)),
     ):
         assert program_config(changed) != p
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("camera.H_out=44", "camera.H_out/W_out"),
+        ("tracking.update_operator=raft", "tracking.update_operator"),
+        ("tracking.update_operator=droid", "tracking.weights"),
+        ("tracking.kf_max=10", "tracking.kf_max"),
+        ("tracking.warmup=2", "tracking.warmup"),
+        ("mapping.thetas=[2.0, 3.0]", "mapping.thetas"),
+        ("mapping.init_scale=big", "mapping.init_scale"),
+        ("mapping.insert_mask=some", "mapping.insert_mask"),
+        ("mapping.init_opacity=1.0", "mapping.init_opacity"),
+        ("mapping.backend=cuda", "mapping.backend"),
+        ("eval.every=0", "eval.every"),
+        ("eval.align=sim4", "eval.align"),
+    ],
+)
+def test_inconsistent_values_are_refused_at_load_naming_the_key(override, key):
+    with pytest.raises(UserError, match=f"config keys? '{key}'") as e:
+        load_config(None, [override])
+    assert "\n" not in str(e.value)
+
+
+def test_hyper_has_the_fields_and_defaults_of_its_yaml_section():
+    """Each knob is declared once (a `HyperConfig` field): the traced `Hyper` has the same
+    fields, as float32 scalars of the configured values."""
+    hc = HyperConfig()
+    h = hc.to_hyper()
+    assert [f.name for f in dataclasses.fields(Hyper)] == [
+        f.name for f in dataclasses.fields(HyperConfig)
+    ]
+    for f in dataclasses.fields(HyperConfig):
+        leaf = getattr(h, f.name)
+        assert leaf.dtype == jnp.float32 and leaf.shape == ()
+        assert float(leaf) == pytest.approx(getattr(hc, f.name), rel=1e-6)

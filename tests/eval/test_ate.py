@@ -11,7 +11,7 @@ from igslam_jax.errors import UserError
 from igslam_jax.eval.ate import associate, ate_from_files, ate_result_from_files, ate_rmse
 from igslam_jax.evaluation import trajectory_metrics
 
-# (gt file, estimate file, align, `evo_ape` RMSE in metres; ecosystem.md §3.2)
+# (gt file, estimate file, align, `evo_ape` RMSE in metres)
 GOLDEN = [
     ("fr2_desk_groundtruth.txt", "fr2_desk_ORB.txt", "sim3", 0.006123),
     ("freiburg1_xyz-groundtruth.txt", "freiburg1_xyz-rgbdslam.txt", "se3", 0.013470),
@@ -167,14 +167,12 @@ def test_run_trajectory_metrics_without_an_alignment():
 
 
 def test_unknown_alignment_is_a_config_error():
-    """A bad `eval.align` is refused naming the key, before a run and at its evaluation (not
-    turned into a missing ATE like a degenerate trajectory)."""
-    from igslam_jax import slam
+    """A bad `eval.align` is refused naming the key, when the config is loaded and at an
+    evaluation (not turned into a missing ATE like a degenerate trajectory)."""
     from igslam_jax.config import load_config
 
-    cfg = load_config(None, ["eval.align=sim4"])
     with pytest.raises(UserError, match="config key 'eval.align': expected one of .*'sim4'"):
-        slam.init_state(cfg, cfg.hyper.to_hyper())
+        load_config(None, ["eval.align=sim4"])
     poses = np.tile(np.eye(4), (4, 1, 1))
     with pytest.raises(UserError, match="config key 'eval.align'"):
         trajectory_metrics(poses, poses, "sim4")
