@@ -29,11 +29,8 @@ from ablate_depth_loss import before_after_bars  # noqa: E402
 from igslam_jax.config import load_config, stack_hypers  # noqa: E402
 from igslam_jax.data.synthetic import SyntheticDataset  # noqa: E402
 from igslam_jax.eval.protocol import eval_frame_indices  # noqa: E402
-from igslam_jax.mapping.sequence import (  # noqa: E402
-    evaluate_map,
-    keyframe_data,
-    map_sequence_batched,
-)
+from igslam_jax.evaluation import evaluate_map  # noqa: E402
+from igslam_jax.mapping.sequence import keyframe_data, map_sequence_batched  # noqa: E402
 
 SPATIAL = 6.0
 SCHEDULES = {
@@ -101,7 +98,10 @@ def main() -> None:
     for b, name in enumerate(names):
         pick = lambda s, b=b: jax.tree_util.tree_map(lambda x: x[b], s)  # noqa: E731
         ev = (imgs[ev_idx], deps[ev_idx], w2c[ev_idx], intr, cfg.mapping)
-        before, after = evaluate_map(pick(mapped), *ev), evaluate_map(pick(post), *ev)
+        before, after = (
+            evaluate_map(pick(mapped).gaussians, *ev),
+            evaluate_map(pick(post).gaussians, *ev),
+        )
         ng = int(pick(post).gaussians.valid.sum())
         rows.append({"schedule": name, "before": before, "after": after, "num_gaussians": ng})
 

@@ -34,7 +34,8 @@ from igslam_jax.commands.map import noisy_depth  # noqa: E402
 from igslam_jax.config import load_config  # noqa: E402
 from igslam_jax.data.synthetic import SyntheticDataset  # noqa: E402
 from igslam_jax.eval.protocol import eval_frame_indices  # noqa: E402
-from igslam_jax.mapping.sequence import evaluate_map, keyframe_data, map_sequence  # noqa: E402
+from igslam_jax.evaluation import evaluate_map  # noqa: E402
+from igslam_jax.mapping.sequence import keyframe_data, map_sequence  # noqa: E402
 
 
 def before_after_bars(rows: list[dict], labels: list[str], path: Path) -> None:
@@ -109,7 +110,10 @@ def main() -> None:
         )  # fmt: skip
         jax.block_until_ready(post)
         wall = time.time() - t0
-        before, after = evaluate_map(mapped, *ev, mcfg), evaluate_map(post, *ev, mcfg)
+        before, after = (
+            evaluate_map(mapped.gaussians, *ev, mcfg),
+            evaluate_map(post.gaussians, *ev, mcfg),
+        )
         rows.append({"variant": name, "before": before, "after": after, "wall_s": wall,
                      "num_gaussians": int(post.gaussians.valid.sum())})  # fmt: skip
         print(name, before, after, f"{wall:.0f} s", flush=True)

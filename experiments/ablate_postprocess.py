@@ -30,8 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ablate_depth_loss import load_keyframes  # noqa: E402
 
 from igslam_jax.config import load_config  # noqa: E402
+from igslam_jax.evaluation import evaluate_map  # noqa: E402
 from igslam_jax.mapping.postprocess import postprocess  # noqa: E402
-from igslam_jax.mapping.sequence import evaluate_map, map_sequence  # noqa: E402
+from igslam_jax.mapping.sequence import map_sequence  # noqa: E402
 
 
 def main() -> None:
@@ -63,7 +64,7 @@ def main() -> None:
             state = post(jax.tree_util.tree_map(jnp.copy, mapped), kfs, hyper)
             jax.block_until_ready(state)
         wall = time.time() - t0
-        r = evaluate_map(state, *ev, cfg.mapping)
+        r = evaluate_map(state.gaussians, *ev, cfg.mapping)
         rows.append({"beta": beta, **r, "wall_s": wall})
         print(rows[-1], flush=True)
 

@@ -98,8 +98,8 @@ def main() -> None:
             "peak_rss_mb": peak_rss_mb(),
             "num_gaussians": num_g,
             "ply_mb": ply_mb,
-            "ate_rmse_m": ev["ate_rmse_m"],
-            "psnr": ev["psnr"],
+            "ate_rmse_m": ev["trajectory"]["ate_rmse_m"],
+            "psnr": ev["images"]["psnr"],
         }
     )
     dev = jax.devices()[0]

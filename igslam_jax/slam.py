@@ -5,7 +5,7 @@ donated; it compiles once per run): it tracks the frame (`tracking.track.track_s
 when a keyframe is ready, runs one mapping cycle (`mapping.mapper.map_keyframe`) under
 `lax.cond`. The keyframe handed to the mapper is the oldest unmapped one among slots
 0..count-2: the official code maps the second-newest keyframe, because the newest one can still
-be removed by the frontend's redundancy test (specs/mapping.md 12.4); keyframe slots below
+be removed by the frontend's redundancy test; keyframe slots below
 count - 2 never move. At most one cycle runs per frame, so the warmup keyframes (mapped together
 by the official bootstrap) are mapped one per frame right after initialisation, each with the
 normal schedule.
@@ -19,8 +19,8 @@ BA changes poses, as in the official code.
 `finish(state, dataset)` runs the final global BA, maps the keyframes still unmapped (both with
 the run's compiled step, fed inputs without a frame: `FrameInput.mode`), fills the trajectory of
 the non-keyframes (it reads their images again from `dataset`) and post-processes the map on all
-keyframes. `evaluate(result, dataset)` scores it (ATE, PSNR/SSIM/LPIPS/depth L1 on
-every 5th non-keyframe frame).
+keyframes. `evaluate(result, dataset)` scores it (`igslam_jax.evaluation`: ATE, PSNR/SSIM/
+LPIPS/depth L1 on every `eval.every`-th non-keyframe frame).
 
 Gradients: every output of `slam_step` is a differentiable function of `state.hyper` and of the
 flow targets / weights inside the tracker; `experiments/grad_through_pipeline.py` shows both.
@@ -39,7 +39,6 @@ import numpy as onp
 
 from igslam_jax.config import Hyper, SlamConfig, program_config
 from igslam_jax.errors import UserError
-from igslam_jax.eval.ate import EVAL_ALIGN, check_alignment
 from igslam_jax.geometry import lie
 from igslam_jax.mapping.mapper import KeyframeData, MapperState, init_mapper, map_keyframe
 from igslam_jax.mapping.mapper import metrics_of as mapper_metrics
@@ -115,7 +114,6 @@ def init_state(
         params: droid parameters when `tracking.update_operator == "droid"`.
         key: PRNG key of the mapper (default `PRNGKey(cfg.run.seed)`).
     """
-    check_alignment(cfg.eval.align, EVAL_ALIGN)  # before the run, not at its evaluation
     H, W = cfg.camera.H_out, cfg.camera.W_out
     if first_frame is not None and onp.shape(first_frame.image) != (H, W, 3):
         raise UserError(
@@ -334,7 +332,7 @@ def finish(state: SlamState, dataset, *, post_processing: bool | None = None) ->
 
 
 def evaluate(result: SlamResult, dataset, *, render_dir=None, skip=()) -> dict[str, Any]:
-    """ATE and image/depth metrics of a finished run (specs/mapping.md 12.12).
+    """ATE, and image/depth metrics of the protocol's frames, of a finished run.
 
     Args:
         result: from `finish`.
@@ -343,19 +341,25 @@ def evaluate(result: SlamResult, dataset, *, render_dir=None, skip=()) -> dict[s
         skip: frame indices to leave out (e.g. unreadable frames).
 
     Returns:
-        {ate_rmse_m, ate_scale, ate_error (why there is no ATE, else None), psnr, ssim, lpips,
-        depth_l1_cm, num_eval_frames, no_post, per_frame, aligned_xyz, eval_frames}.
+        {trajectory: `evaluation.trajectory_metrics`, images: `render_metrics` summary (after
+        post-processing), no_post: the same before post-processing (None when it is off),
+        per_frame: per-frame metrics with "frame"}.
     """
-    from igslam_jax.evaluation import evaluation_frames, render_metrics, trajectory_metrics
+    from igslam_jax.evaluation import render_metrics, trajectory_metrics
 
     cfg = result.state.cfg
-    ev = [i for i in evaluation_frames(cfg, len(dataset), result.kf_frames) if i not in set(skip)]
     w2c = onp.linalg.inv(result.c2w).astype(onp.float32)
-    summary, per_frame = render_metrics(result.mapper, dataset, ev, w2c, cfg, render_dir=render_dir)
-    no_post = None
-    if result.mapper_no_post is not None:
-        no_post, _ = render_metrics(result.mapper_no_post, dataset, ev, w2c, cfg)
-    out = trajectory_metrics(result.c2w, dataset.gt_poses, cfg.eval.align)
-    out.update(summary)
-    out.update(no_post=no_post, per_frame=per_frame, eval_frames=ev)
-    return out
+
+    def images(mapper: MapperState, **kw) -> tuple[dict, list[dict]]:
+        return render_metrics(
+            mapper.gaussians, dataset, w2c, result.kf_frames, cfg, skip=skip, **kw
+        )
+
+    summary, per_frame = images(result.mapper, render_dir=render_dir)
+    no_post = None if result.mapper_no_post is None else images(result.mapper_no_post)[0]
+    return {
+        "trajectory": trajectory_metrics(result.c2w, dataset.gt_poses, cfg.eval.align),
+        "images": summary,
+        "no_post": no_post,
+        "per_frame": per_frame,
+    }

@@ -20,6 +20,7 @@ from igslam_jax import cli
 from igslam_jax.commands import run as run_cmd
 from igslam_jax.config import load_config
 from igslam_jax.errors import UserError
+from igslam_jax.io.rundir import METRIC_KEYS
 from igslam_jax.io.trajectory import read_tum_trajectory
 
 SETS = [*TINY, "data.max_frames=30", "run.checkpoint_every=10"]
@@ -60,9 +61,8 @@ def runs(tmp_path_factory):
 def test_run_directory(runs):
     full, _ = runs
     m = json.loads((full / "metrics.json").read_text())
-    for k in ("ate_rmse_m", "psnr", "ssim", "lpips", "depth_l1_cm", "fps", "num_frames",
-              "num_keyframes", "num_gaussians", "peak_rss_mb", "overflow"):  # fmt: skip
-        assert k in m
+    assert tuple(m)[: len(METRIC_KEYS)] == METRIC_KEYS  # the common keys of every command
+    assert all(m[k] is not None for k in METRIC_KEYS if k != "lpips")  # all apply to a run
     assert m["num_frames"] == 30 and m["compilations"] == 1
     assert onp.isfinite(m["ate_rmse_m"]) and onp.isfinite(m["psnr"])
     t, c2w = read_tum_trajectory(full / "trajectory.txt")

@@ -49,11 +49,11 @@ a, b = jax.tree_util.tree_leaves(post), jax.tree_util.tree_leaves(ref)
 err = max(float(onp.max(onp.abs(onp.asarray(x, float) - onp.asarray(y, float)), initial=0.0))
           for x, y in zip(a, b))
 diff_batch = float(onp.max(onp.abs(onp.asarray(post.gaussians.means[0] - post.gaussians.means[1]))))
-from igslam_jax.mapping.sequence import evaluate_map
+from igslam_jax.evaluation import evaluate_map
 ev = (onp.stack([f.image for f in fr]), onp.stack([f.gt_depth for f in fr]),
       onp.asarray(kfs.viewmats), onp.asarray(kfs.intrinsics), cfg.mapping)
 pick = lambda s, b: jax.tree_util.tree_map(lambda x: jax.device_get(x)[b], s)
-psnr = [[evaluate_map(pick(s, b), *ev)["psnr"] for b in range(2)] for s in (post, ref)]
+psnr = [[evaluate_map(pick(s, b).gaussians, *ev)["psnr"] for b in range(2)] for s in (post, ref)]
 print(json.dumps({"sharded_devices": sharded, "max_abs_diff": err, "batch_differs": diff_batch,
                   "num_gaussians": int(post.gaussians.valid[0].sum()),
                   "num_gaussians_ref": int(ref.gaussians.valid[0].sum()), "psnr": psnr}))

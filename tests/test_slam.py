@@ -85,9 +85,10 @@ def test_finish_and_evaluate(run, monkeypatch):
     assert int(state.next_map) < len(res.kf_frames)  # the caller's state is left as it was
     ev = slam.evaluate(res, ds)
     assert not own & set(compiled)  # finish and evaluate reused the precompiled programs
-    assert ev["num_eval_frames"] > 0 and onp.isfinite(ev["psnr"]) and onp.isfinite(ev["ssim"])
-    assert set(ev["eval_frames"]).isdisjoint(set(res.kf_frames.tolist()))
+    im = ev["images"]
+    assert im["num_eval_frames"] > 0 and onp.isfinite(im["psnr"]) and onp.isfinite(im["ssim"])
+    assert {r["frame"] for r in ev["per_frame"]}.isdisjoint(set(res.kf_frames.tolist()))
     est, gt = res.c2w[:, :3, 3], ds.gt_poses[:, :3, 3]
     R, t, s = umeyama_alignment(est.T, gt.T, True)
     ref = onp.sqrt(onp.mean(onp.sum((s * est @ R.T + t - gt) ** 2, axis=1)))
-    onp.testing.assert_allclose(ev["ate_rmse_m"], ref, rtol=1e-6)
+    onp.testing.assert_allclose(ev["trajectory"]["ate_rmse_m"], ref, rtol=1e-6)

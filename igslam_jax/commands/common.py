@@ -1,5 +1,5 @@
 """Arguments shared by the commands that read a dataset (run, map, track, inspect), the config
-they choose, and their shared warning lines.
+they choose, the update operator's weights, and their shared warning lines.
 
 Config choice: `--config` if given; else, without `--data`, the command's default (the built-in
 synthetic scene's config); else the config of the dataset: `data.dataset` where the config file
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from igslam_jax.config import CONFIG_DIR, SlamConfig, config_doc, load_config
 from igslam_jax.data.detect import detect_dataset
@@ -88,6 +89,15 @@ def config_path(args: argparse.Namespace) -> str:
     if args.config is not None:
         return args.config
     return str(CONFIG_DIR / getattr(args, "default_config", "synthetic.yaml"))
+
+
+def update_operator_params(cfg: SlamConfig) -> Any:
+    """The converted DROID weights (`tracking.weights`) for the droid operator, else None."""
+    if cfg.tracking.update_operator != "droid":
+        return None
+    from igslam_jax.tracking.convert import load_params
+
+    return load_params(cfg.tracking.weights)
 
 
 def never_initialized(cfg: SlamConfig, keyframes: int) -> str:

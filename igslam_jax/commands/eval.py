@@ -2,8 +2,9 @@
 
 Reads the run directory's `config.yaml`, `map.ply`, `trajectory.txt` (when present; otherwise
 the ground-truth poses, as `igslam map` uses) and `keyframes.txt`, reopens the dataset, renders
-the evaluation frames again and rewrites `metrics.json` (the metric keys are replaced, the rest
-of the old file is kept), `renders/` and the plots.
+the evaluation frames again and rewrites `metrics.json` (`evaluation.metrics_json`: the metric
+keys are replaced, the rest of the old file, e.g. its fps, overflow and timings, is kept),
+`renders/` and the plots.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import types
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -20,7 +20,7 @@ import numpy as onp
 from igslam_jax.config import load_config
 from igslam_jax.data.registry import open_dataset, resolve_camera
 from igslam_jax.errors import UserError
-from igslam_jax.evaluation import evaluation_frames, render_metrics, trajectory_metrics, write_plots
+from igslam_jax.evaluation import metrics_json, render_metrics, trajectory_metrics, write_plots
 from igslam_jax.io.ply import read_ply
 from igslam_jax.io.rundir import write_metrics
 from igslam_jax.io.trajectory import read_tum_trajectory
@@ -80,23 +80,34 @@ def main(args: argparse.Namespace) -> int:
     elif old.get("kf_every"):
         kf_frames = list(range(0, n, int(old["kf_every"])))
 
-    state = types.SimpleNamespace(gaussians=gaussians_from_ply(run / "map.ply"))
-    ev = evaluation_frames(cfg, n, kf_frames)
+    gaussians = gaussians_from_ply(run / "map.ply")
     w2c = onp.linalg.inv(c2w).astype(onp.float32)
-    summary, per_frame = render_metrics(state, dataset, ev, w2c, cfg, render_dir=run / "renders")
-    metrics = {k: v for k, v in old.items() if k not in ("peak_rss_mb",)}
-    metrics.update({k: summary[k] for k in ("psnr", "ssim", "lpips", "depth_l1_cm")})
-    metrics.update(num_eval_frames=summary["num_eval_frames"], per_frame=per_frame)
-    metrics["num_gaussians"] = int(state.gaussians.valid.shape[0])
-    est_xyz = None
+    summary, per_frame = render_metrics(
+        gaussians, dataset, w2c, kf_frames, cfg, render_dir=run / "renders"
+    )
+    tm = None  # a map run's poses are the ground truth's: no ATE
     if traj.is_file():
         tm = trajectory_metrics(c2w, dataset.gt_poses, cfg.eval.align)
-        metrics.update({k: tm[k] for k in ("ate_rmse_m", "ate_scale", "ate_error")})
         if tm["ate_error"]:
             print(f"warning: no ATE: {tm['ate_error']}", file=sys.stderr)
-        est_xyz = tm["aligned_xyz"]
-    write_plots(run, per_frame, est_xyz=est_xyz, gt_c2w=dataset.gt_poses, keyframes=kf_frames)
-    full = write_metrics(run, metrics)
+    write_plots(
+        run,
+        per_frame=per_frame,
+        est_xyz=None if tm is None else tm["aligned_xyz"],
+        gt_c2w=dataset.gt_poses,
+        keyframes=kf_frames,
+    )
+    metrics = metrics_json(
+        num_frames=n,
+        fps=old.get("fps"),  # the run's speed: not measured again
+        num_keyframes=len(kf_frames),
+        num_gaussians=int(gaussians.valid.shape[0]),
+        overflow=old.get("overflow"),
+        trajectory=tm,
+        images=summary,
+        per_frame=per_frame,
+    )
+    full = write_metrics(run, {**metrics, **{k: v for k, v in old.items() if k not in metrics}})
     ate = full.get("ate_rmse_m")
     print(
         f"{summary['num_eval_frames']} frames: PSNR {full['psnr']:.2f} dB, SSIM "

@@ -9,10 +9,11 @@ non-keyframe frame both before and after post-processing and writes to the run d
 
 * `map.ply` (standard 3DGS layout), `config.yaml` (resolved config);
 * `renders/frame%06d.png` (render | ground truth, after post-processing);
-* `metrics.json`: DESIGN 7 keys after post-processing, `no_post` (the same image metrics before
-  post-processing), `per_frame`, timings (`map_seconds` mapping + post-processing incl. compile,
-  `eval_seconds`, `wall_seconds` of the whole command before writing, `cpu_seconds` of the
-  process: the machine's other load shows as wall >> cpu / cores);
+* `metrics.json` (`evaluation.metrics_json`): the common keys after post-processing
+  (`ate_rmse_m` null: the poses are the ground truth's), `no_post` (the same image metrics
+  before post-processing), `per_frame`, timings (`map_seconds` mapping + post-processing incl.
+  compile, `eval_seconds`, `wall_seconds` of the whole command before writing, `cpu_seconds` of
+  the process: the machine's other load shows as wall >> cpu / cores);
 * `psnr_per_frame.png`.
 
 Without `--data` it maps the built-in synthetic scene (configs/synthetic_map.yaml: the scene's
@@ -31,7 +32,7 @@ from tqdm import tqdm
 from igslam_jax.commands.common import add_input_arguments, config_from_args
 from igslam_jax.data.registry import open_dataset, resolve_camera
 from igslam_jax.errors import UserError
-from igslam_jax.evaluation import evaluation_frames, render_metrics, write_plots
+from igslam_jax.evaluation import metrics_json, render_metrics, split_overflow, write_plots
 from igslam_jax.io.ply import write_ply
 from igslam_jax.io.rundir import prepare_run_dir, write_config, write_metrics
 from igslam_jax.mapping.mapper import metrics_of
@@ -116,38 +117,35 @@ def main(args: argparse.Namespace) -> int:
     t_map = time.perf_counter() - t0
 
     t1 = time.perf_counter()
-    ev = evaluation_frames(cfg, n, kf_idx)
-    summary, per_frame = render_metrics(final, dataset, ev, w2c, cfg, render_dir=out / "renders")
+    summary, per_frame = render_metrics(
+        final.gaussians, dataset, w2c, kf_idx, cfg, render_dir=out / "renders"
+    )
     no_post = None
     if post is not None:
-        no_post, _ = render_metrics(mapped, dataset, ev, w2c, cfg)
+        no_post, _ = render_metrics(mapped.gaussians, dataset, w2c, kf_idx, cfg)
     num_g = write_ply(out / "map.ply", jax.device_get(final.gaussians))
-    mm = {k: int(v) for k, v in jax.device_get(metrics_of(final)).items()}
-    write_plots(out, per_frame)
-    metrics = {
-        "psnr": summary["psnr"],
-        "ssim": summary["ssim"],
-        "lpips": summary["lpips"],
-        "depth_l1_cm": summary["depth_l1_cm"],
-        "fps": n / t_map,
-        "num_frames": n,
-        "num_keyframes": len(kf_idx),
-        "num_gaussians": num_g,
-        "overflow": {k: v for k, v in mm.items() if k.startswith("overflow")},
-        "num_eval_frames": summary["num_eval_frames"],
-        "post_processing": post is not None,
-        "no_post": no_post,
-        "map_seconds": t_map,
-        "eval_seconds": time.perf_counter() - t1,
-        "wall_seconds": time.perf_counter() - t_start,
-        "cpu_seconds": time.process_time() - cpu_start,
-        "mapping_iterations": mm["step"],
-        "depth_noise": args.depth_noise,
-        "kf_every": args.kf_every,
-        "per_frame": per_frame,
-    }
+    overflow, mm = split_overflow({k: int(v) for k, v in jax.device_get(metrics_of(final)).items()})
+    write_plots(out, per_frame=per_frame)
+    metrics = metrics_json(
+        num_frames=n,
+        fps=n / t_map,
+        num_keyframes=len(kf_idx),
+        num_gaussians=num_g,
+        overflow=overflow,
+        images=summary,
+        post_processing=post is not None,
+        no_post=no_post,
+        map_seconds=t_map,
+        eval_seconds=time.perf_counter() - t1,
+        wall_seconds=time.perf_counter() - t_start,
+        cpu_seconds=time.process_time() - cpu_start,
+        mapping_iterations=mm["step"],
+        depth_noise=args.depth_noise,
+        kf_every=args.kf_every,
+        per_frame=per_frame,
+    )
     full = write_metrics(out, metrics)
-    for k, v in metrics["overflow"].items():
+    for k, v in overflow.items():
         if v:
             print(f"warning: capacity overflow {k} = {v} (see metrics.json)")
     line = f"PSNR {full['psnr']:.2f} dB, depth L1 {_fmt(full['depth_l1_cm'])} cm"

@@ -6,8 +6,9 @@ global BA, trajectory filler, post-processing) and `slam.evaluate`. Writes to th
 * `config.yaml` (resolved config), `trajectory.txt` (TUM, every frame, camera->world),
   `keyframes.txt`, `map.ply` (standard 3DGS layout);
 * `renders/frame%06d.png` (render | ground truth of every evaluation frame);
-* `metrics.json` (DESIGN 7 keys, `no_post` = image metrics before post-processing, tracking and
-  mapping counters, per-frame metrics), `trajectory.png`, `psnr_per_frame.png`;
+* `metrics.json` (`evaluation.metrics_json`: the common keys, `no_post` = image metrics before
+  post-processing, tracking and mapping counters, timings, per-frame metrics), `trajectory.png`,
+  `psnr_per_frame.png`;
 * `checkpoint.npz` every `run.checkpoint_every` frames and on Ctrl-C; `--resume` continues from
   it (same config) and ends with the same results as an uninterrupted run.
 
@@ -33,21 +34,18 @@ from igslam_jax.commands.common import (
     config_from_args,
     never_initialized,
     overrides_from_args,
+    update_operator_params,
 )
 from igslam_jax.config import config_to_dict, load_config
 from igslam_jax.data.registry import open_dataset, resolve_camera
 from igslam_jax.errors import UserError
-from igslam_jax.evaluation import write_plots
+from igslam_jax.evaluation import metrics_json, split_overflow, write_plots
 from igslam_jax.io.checkpoint import load_checkpoint, save_checkpoint
 from igslam_jax.io.ply import write_ply
 from igslam_jax.io.rundir import prepare_run_dir, write_config, write_metrics
 from igslam_jax.io.trajectory import write_tum_trajectory
 
 CHECKPOINT = "checkpoint.npz"
-OVERFLOW_KEYS = (
-    "kf_overflow", "edge_overflow", "global_edge_overflow",
-    "overflow_insert", "overflow_densify", "overflow_tile",
-)  # fmt: skip
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -139,16 +137,6 @@ class Precompile:
             raise self._error
 
 
-def _load_params(cfg):
-    if cfg.tracking.update_operator != "droid":
-        return None
-    if not cfg.tracking.weights:
-        raise UserError("config key 'tracking.weights': empty; the droid operator needs one")
-    from igslam_jax.tracking.convert import load_params
-
-    return load_params(cfg.tracking.weights)
-
-
 def _resolve_config(args):
     """The config and the opened dataset: the run directory's config on `--resume` (the one
     asked for, if any, must resolve to it), else the one asked for; camera resolved."""
@@ -173,7 +161,7 @@ def _resolve_config(args):
 
 def main(args: argparse.Namespace) -> int:
     cfg, dataset = _resolve_config(args)
-    params = _load_params(cfg)
+    params = update_operator_params(cfg)
     n = len(dataset)
     if n == 0:
         raise UserError(f"dataset {dataset.name}: no frames")
@@ -243,43 +231,41 @@ def main(args: argparse.Namespace) -> int:
     t2 = time.perf_counter()
     ev = slam.evaluate(result, frames, render_dir=out / "renders", skip=frames.bad)
     t_eval = time.perf_counter() - t2
-    if ev["ate_error"]:
-        print(f"warning: no ATE: {ev['ate_error']}", file=sys.stderr)
+    tm = ev["trajectory"]
+    if tm["ate_error"]:
+        print(f"warning: no ATE: {tm['ate_error']}", file=sys.stderr)
     write_plots(
-        out, ev["per_frame"], est_xyz=ev["aligned_xyz"], gt_c2w=dataset.gt_poses, keyframes=kf
+        out,
+        per_frame=ev["per_frame"],
+        est_xyz=tm["aligned_xyz"],
+        gt_c2w=dataset.gt_poses,
+        keyframes=kf,
     )
-    m = result.metrics
-    metrics = {
-        "ate_rmse_m": ev["ate_rmse_m"],
-        "psnr": ev["psnr"],
-        "ssim": ev["ssim"],
-        "lpips": ev["lpips"],
-        "depth_l1_cm": ev["depth_l1_cm"],
-        "fps": n / t_total,
-        "num_frames": n,
-        "num_keyframes": len(kf),
-        "num_gaussians": num_g,
-        "tracking_initialized": initialized,
-        "overflow": {k: m[k] for k in OVERFLOW_KEYS if k in m},
-        "ate_scale": ev["ate_scale"],
-        "ate_error": ev["ate_error"],
-        "num_eval_frames": ev["num_eval_frames"],
-        "no_post": ev["no_post"],
-        "track_map_seconds": t_track,
-        "total_seconds": t_total,
-        "seconds": {
+    overflow, counters = split_overflow(result.metrics)
+    finish_seconds = counters.pop("finish_seconds")
+    metrics = metrics_json(
+        num_frames=n,
+        fps=n / t_total,
+        num_keyframes=len(kf),
+        num_gaussians=num_g,
+        overflow=overflow,
+        trajectory=tm,
+        images=ev["images"],
+        tracking_initialized=initialized,
+        no_post=ev["no_post"],
+        track_map_seconds=t_track,
+        total_seconds=t_total,
+        seconds={
             "first_step": t_first,
             "track_map": t_track,
-            **m["finish_seconds"],
+            **finish_seconds,
             "evaluation": t_eval,
         },
-        "compilations": int(step._cache_size()),
-        "unreadable_frames": {str(k): v for k, v in frames.bad.items()},
-        "counters": {
-            k: v for k, v in m.items() if k not in OVERFLOW_KEYS and k != "finish_seconds"
-        },
-        "per_frame": ev["per_frame"],
-    }
+        compilations=int(step._cache_size()),
+        unreadable_frames={str(k): v for k, v in frames.bad.items()},
+        counters=counters,
+        per_frame=ev["per_frame"],
+    )
     full = write_metrics(out, metrics)
     for k, v in full["overflow"].items():
         if v:

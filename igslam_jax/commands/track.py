@@ -3,14 +3,14 @@
 Writes to the run directory:
 * `trajectory.txt`: every frame, TUM format (`t tx ty tz qx qy qz qw`, camera→world);
 * `keyframes.txt`: the keyframes, same format;
-* `trajectory.png`: top view of the estimate (Sim(3)-aligned when ground truth exists) against
-  the ground truth;
-* `metrics.json`: DESIGN §7 keys (`ate_rmse_m` Sim(3)-aligned when ground truth exists, `fps`,
-  `num_frames`, `num_keyframes`, `peak_rss_mb`, `overflow`), the tracking counters
-  (`tracking_lost`, `skipped`, `duplicate`, `removed`, ...) and, when the dataset has ground-truth
-  depth, `kf_depth_rel_median` (median |s·z − z_gt| / z_gt of the upsampled keyframe depth, s
-  the Sim(3) scale) and `kf_depth_cov_spearman` (rank correlation of the depth variance with
-  the depth error);
+* `trajectory.png`: top view of the estimate (aligned when ground truth exists) against the
+  ground truth;
+* `metrics.json` (`evaluation.metrics_json`): the common keys (`ate_rmse_m` after the
+  `eval.align` alignment when ground truth exists; the image metrics and `num_gaussians` are
+  null: nothing is mapped), `ate_scale` / `ate_error`, the tracking counters (`tracking_lost`,
+  `skipped`, `duplicate`, `removed`, ...) and timings and, when the dataset has ground-truth
+  depth, `kf_depth_rel_median` and `kf_depth_cov_spearman`
+  (`evaluation.keyframe_depth_metrics`);
 * `config.yaml`: the resolved config.
 
 Without `--data` it tracks the built-in synthetic scene (configs/synthetic.yaml).
@@ -20,21 +20,26 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as onp
 
-from igslam_jax.commands.common import add_input_arguments, config_from_args, never_initialized
+from igslam_jax.commands.common import (
+    add_input_arguments,
+    config_from_args,
+    never_initialized,
+    update_operator_params,
+)
 from igslam_jax.data.registry import open_dataset, resolve_camera
-from igslam_jax.errors import UserError
-from igslam_jax.eval.ate import ate_rmse
-from igslam_jax.io.plots import plot_trajectory
+from igslam_jax.evaluation import (
+    keyframe_depth_metrics,
+    metrics_json,
+    split_overflow,
+    trajectory_metrics,
+    write_plots,
+)
 from igslam_jax.io.rundir import prepare_run_dir, write_config, write_metrics
 from igslam_jax.io.trajectory import write_tum_trajectory
-from igslam_jax.tracking.convert import load_params
-from igslam_jax.tracking.track import TrackResult, track_sequence
-
-OVERFLOW_KEYS = ("kf_overflow", "edge_overflow", "global_edge_overflow")
+from igslam_jax.tracking.track import track_sequence
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,40 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
-def depth_metrics(result: TrackResult, dataset, scale: float) -> dict[str, float]:
-    """Keyframe depth accuracy and covariance/error rank correlation against GT depth."""
-    from scipy.stats import spearmanr
-
-    kf = result.state.kf
-    k = len(result.kf_frames)
-    disps_up = onp.asarray(kf.disps_up[:k])
-    cov_up = onp.asarray(kf.depth_cov_up[:k])
-    rel, err, var = [], [], []
-    for slot, f in enumerate(result.kf_frames):
-        gt = dataset[int(f)].gt_depth
-        if gt is None:
-            return {}
-        z = scale / onp.maximum(disps_up[slot], 1e-6)
-        ok = (gt > 0) & onp.isfinite(z)
-        rel.append(onp.abs(z[ok] - gt[ok]) / gt[ok])
-        err.append(onp.abs(z[ok] - gt[ok]))
-        var.append(cov_up[slot][ok])
-    if not rel:
-        return {}
-    rho = spearmanr(onp.concatenate(var), onp.concatenate(err)).statistic
-    return {
-        "kf_depth_rel_median": float(onp.median(onp.concatenate(rel))),
-        "kf_depth_cov_spearman": float(rho),
-    }
-
-
 def main(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
-    params = None
-    if cfg.tracking.update_operator == "droid":
-        if not cfg.tracking.weights:
-            raise UserError("config key 'tracking.weights': empty; the droid operator needs one")
-        params = load_params(cfg.tracking.weights)
+    params = update_operator_params(cfg)
     dataset = open_dataset(cfg)
     cfg = resolve_camera(cfg, dataset)
     out = prepare_run_dir(args.out)
@@ -87,32 +61,29 @@ def main(args: argparse.Namespace) -> int:
     initialized = bool(result.state.initialized)
     if not initialized:
         print(never_initialized(cfg, len(result.kf_frames)), file=sys.stderr)
+    kf = result.kf_frames
     write_tum_trajectory(out / "trajectory.txt", result.timestamps, result.c2w)
-    write_tum_trajectory(out / "keyframes.txt", result.timestamps[result.kf_frames], result.kf_c2w)
-    m = dict(result.metrics)
-    metrics = {
-        "ate_rmse_m": None,
-        "fps": m["fps"],
-        "num_frames": m["num_frames"],
-        "num_keyframes": m["num_keyframes"],
-        "tracking_initialized": initialized,
-        "overflow": {k: m[k] for k in OVERFLOW_KEYS},
-    }
-    metrics.update({k: v for k, v in m.items() if k not in metrics and k not in OVERFLOW_KEYS})
-    est = result.c2w[:, :3, 3]
-    gt_poses = dataset.gt_poses
-    gt_xyz = None
-    if gt_poses is not None:
-        gt_xyz = onp.asarray(gt_poses)[:, :3, 3]
-        ok = onp.all(onp.isfinite(onp.asarray(gt_poses).reshape(len(gt_poses), -1)), axis=1)
-        if ok.sum() >= 3:
-            rmse, _, (s, R, t) = ate_rmse(gt_xyz[ok], est[ok], cfg.eval.align)
-            metrics["ate_rmse_m"] = rmse
-            metrics["ate_scale"] = s
-            est = s * est @ R.T + t
-            metrics.update(depth_metrics(result, dataset, s))
-    kf_xyz = est[result.kf_frames]
-    plot_trajectory(Path(out) / "trajectory.png", est, gt_xyz, kf_xyz)
+    write_tum_trajectory(out / "keyframes.txt", result.timestamps[kf], result.kf_c2w)
+    tm = trajectory_metrics(result.c2w, dataset.gt_poses, cfg.eval.align)
+    if tm["ate_error"]:
+        print(f"warning: no ATE: {tm['ate_error']}", file=sys.stderr)
+    depth = {}
+    if tm["ate_scale"] is not None:
+        k = len(kf)
+        disps_up = onp.asarray(result.state.kf.disps_up[:k])
+        cov_up = onp.asarray(result.state.kf.depth_cov_up[:k])
+        depth = keyframe_depth_metrics(disps_up, cov_up, kf, dataset, tm["ate_scale"])
+    write_plots(out, est_xyz=tm["aligned_xyz"], gt_c2w=dataset.gt_poses, keyframes=kf)
+    overflow, m = split_overflow(result.metrics)
+    sizes = {k: m.pop(k) for k in ("fps", "num_frames", "num_keyframes")}
+    metrics = metrics_json(
+        **sizes,
+        overflow=overflow,
+        trajectory=tm,
+        tracking_initialized=initialized,
+        **m,
+        **depth,
+    )
     full = write_metrics(out, metrics)
     ate = full["ate_rmse_m"]
     ate_s = "n/a" if ate is None else f"{ate:.4f} m"

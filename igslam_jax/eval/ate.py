@@ -1,6 +1,6 @@
 """Absolute trajectory error (ATE RMSE, metres) as `evo_ape ... -a [-s]` computes it.
 
-Association follows evo's nearest-timestamp rule (ecosystem.md §2.1): the trajectory with fewer
+Association follows evo's nearest-timestamp rule: the trajectory with fewer
 poses (the estimate when both have as many) keeps each of its poses whose nearest timestamp in the
 other one is within `max_diff` seconds; on a tie the earlier timestamp wins. The estimated
 positions are then aligned to the ground truth with Umeyama (Sim(3) for monocular runs, SE(3) for

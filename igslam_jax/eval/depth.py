@@ -1,4 +1,4 @@
-"""Depth L1 in centimetres as IG-SLAM's code computes it (mapping.md §12.12, ecosystem.md §2.2).
+"""Depth L1 in centimetres as IG-SLAM's evaluation code computes it.
 
 e = |s * rendered - gt| where gt > 0.01 m (0 elsewhere), clamped at 2 m, averaged over ALL pixels
 (masked pixels count as zeros), times 100. IG-SLAM uses a per-frame scale

@@ -1,4 +1,4 @@
-"""Rendering metrics as the anchors compute them (ecosystem.md §2.2, mapping.md §12.12).
+"""Rendering metrics as IG-SLAM's and MonoGS's evaluation code computes them.
 
 - PSNR over the elements where the ground truth is positive (per channel), data range 1.
 - SSIM in the 3DGS/MonoGS variant: 11 x 11 Gaussian window (sigma 1.5), C1 = 0.01^2,

@@ -1,4 +1,4 @@
-"""Which frames are scored, and how per-frame metrics are reduced (mapping.md §12.12).
+"""Which frames are scored, and how per-frame metrics are reduced.
 
 IG-SLAM (and MonoGS) render every 5th frame from the start index and skip the keyframes; the
 reported value of each metric is the mean over the scored frames.

@@ -2,8 +2,9 @@
 
 `map_sequence(cfg, hyper, kfs)` runs one jitted mapping cycle per keyframe slot (compiled once)
 and the post-processing; `map_sequence_batched` does the same for a batch of `Hyper` (leading
-axis) in ONE vmapped program, the batch axis sharded over the available devices. Everything
-here is a thin Python loop around the pure functions of mapper.py / postprocess.py.
+axis) in ONE vmapped program, the batch axis sharded over the available devices;
+`render_frames` renders views of a map (scored in `igslam_jax.evaluation`). Everything here is a
+thin Python loop around the pure functions of mapper.py / postprocess.py / render.py.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import jax.numpy as jnp
 import numpy as onp
 
 from igslam_jax.config import Hyper, MappingConfig
+from igslam_jax.mapping.gaussians import GaussianBuffer
 from igslam_jax.mapping.mapper import KeyframeData, MapperState, init_mapper, map_keyframe
 from igslam_jax.mapping.postprocess import postprocess
 from igslam_jax.mapping.render import render
@@ -146,7 +148,7 @@ def eval_renderer(cfg: MappingConfig, height: int, width: int):
 
 
 def render_frames(
-    state: MapperState,
+    gaussians: GaussianBuffer,
     viewmats: onp.ndarray,
     intrinsics: onp.ndarray,
     cfg: MappingConfig,
@@ -154,43 +156,13 @@ def render_frames(
     width: int,
 ) -> tuple[onp.ndarray, onp.ndarray]:
     """Render (N, 4, 4) world->camera views of the map: colours (N, H, W, 3) clipped to [0, 1]
-    and depths (N, H, W). One compiled render per (cfg, size), reused across calls."""
+    and depths (N, H, W); `intrinsics` (4,) fx fy cx cy. One compiled render per (cfg, size),
+    reused across calls."""
     f = eval_renderer(cfg, height, width)
     k = jnp.asarray(intrinsics, jnp.float32)
     cols, deps = [], []
     for vm in viewmats:
-        out = f(state.gaussians, jnp.asarray(vm, jnp.float32), k)
+        out = f(gaussians, jnp.asarray(vm, jnp.float32), k)
         cols.append(onp.clip(onp.asarray(out.colors), 0.0, 1.0))
         deps.append(onp.asarray(out.depths))
     return onp.stack(cols), onp.stack(deps)
-
-
-def evaluate_map(
-    state: MapperState,
-    images: onp.ndarray,
-    depths: onp.ndarray,
-    viewmats: onp.ndarray,
-    intrinsics: onp.ndarray,
-    cfg: MappingConfig,
-) -> dict[str, float]:
-    """Mean PSNR (GT > 0) and depth L1 (cm, IG-SLAM's per-frame scale) over the given frames.
-
-    Args:
-      images: (N, H, W, 3) ground truth; depths: (N, H, W) GT depth (0 = missing);
-      viewmats: (N, 4, 4) world -> camera; intrinsics: (4,).
-    """
-    from igslam_jax.eval.depth import depth_l1_cm
-    from igslam_jax.eval.image_metrics import psnr
-
-    h, w = images.shape[1:3]
-    cols, deps = render_frames(state, viewmats, intrinsics, cfg, h, w)
-    p = [float(psnr(jnp.asarray(c), jnp.asarray(g))) for c, g in zip(cols, images, strict=True)]
-    d = [
-        float(depth_l1_cm(jnp.asarray(r), jnp.asarray(g)))
-        for r, g in zip(deps, depths, strict=True)
-    ]
-    return {
-        "psnr": float(onp.mean(p)),
-        "depth_l1_cm": float(onp.mean(d)),
-        "num_eval_frames": len(p),
-    }

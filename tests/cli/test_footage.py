@@ -16,6 +16,7 @@ from igslam_jax import cli
 from igslam_jax.commands import track as track_cmd
 from igslam_jax.commands.common import config_from_args
 from igslam_jax.config import config_to_dict, load_config
+from igslam_jax.io.rundir import METRIC_KEYS
 
 H, W, N = 48, 64, 10
 SYNTH = ["camera.H=48", "camera.W=64", "camera.fx=48", "camera.fy=48", "camera.cx=31.5",
@@ -124,7 +125,10 @@ def test_track_own_video_with_one_flag(footage, monkeypatch):
     argv = ["track", "--data", "clip.avi", "--set", "data.calib=calib.txt", "--out", "run"]
     assert cli.main([*argv, "--no-progress"]) == 0
     m = json.loads((footage / "run" / "metrics.json").read_text())
-    assert m["num_frames"] == N and m["ate_rmse_m"] is None
+    assert m["num_frames"] == N and m["ate_rmse_m"] is None  # a video has no ground truth
+    assert tuple(m)[: len(METRIC_KEYS)] == METRIC_KEYS  # the common keys of every command
+    nothing_mapped = ("psnr", "ssim", "lpips", "depth_l1_cm", "num_gaussians")
+    assert all(m[k] is None for k in nothing_mapped) and m["overflow"]["kf_overflow"] == 0
     t = onp.loadtxt(footage / "run" / "trajectory.txt", ndmin=2)
     assert t.shape == (N, 8) and onp.all(onp.isfinite(t))
     onp.testing.assert_allclose(t[:, 0], onp.arange(N) / 10.0)

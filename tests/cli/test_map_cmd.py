@@ -1,10 +1,12 @@
 """`igslam map` on a tiny synthetic setting: run directory contents, metrics consistent with an
 independent recomputation (scikit-image PSNR of the saved render PNGs, plyfile count), noisy
-depth with its matching variance, refusal of an existing run directory."""
+depth with its matching variance, refusal of an existing run directory; `igslam eval` of the
+map's run directory scores it again."""
 
 from __future__ import annotations
 
 import json
+import shutil
 
 import cv2
 import numpy as onp
@@ -15,6 +17,7 @@ from slam_tiny import OFFICIAL_INSERTION
 
 from igslam_jax import cli
 from igslam_jax.commands.map import noisy_depth
+from igslam_jax.io.rundir import METRIC_KEYS
 
 TINY = [
     "camera.H=48", "camera.W=64", "camera.fx=48", "camera.fy=48", "camera.cx=31.5",
@@ -40,9 +43,8 @@ def run_dir(tmp_path_factory):
 
 def test_outputs_and_metrics(run_dir):
     m = json.loads((run_dir / "metrics.json").read_text())
-    for k in ("ate_rmse_m", "psnr", "ssim", "lpips", "depth_l1_cm", "fps", "num_frames",
-              "num_keyframes", "num_gaussians", "peak_rss_mb", "overflow"):  # fmt: skip
-        assert k in m
+    assert tuple(m)[: len(METRIC_KEYS)] == METRIC_KEYS  # the common keys of every command
+    assert m["ate_rmse_m"] is None  # the poses are the ground truth's
     assert m["num_frames"] == 12 and m["num_keyframes"] == 4
     assert [r["frame"] for r in m["per_frame"]] == [5, 10]  # every 5th, keyframes 0,3,6,9 out
     assert m["num_gaussians"] > 0
@@ -75,6 +77,23 @@ def test_noisy_depth_has_matching_variance():
     clean, ones = noisy_depth(z, 0.0, rng)
     onp.testing.assert_array_equal(clean, z)
     onp.testing.assert_array_equal(ones, 1.0)
+
+
+def test_eval_scores_the_map_again(run_dir, tmp_path):
+    """`igslam eval` of a copy of the map's run directory: the common keys, the same frames
+    and image metrics from the PLY, the map run's other keys kept."""
+    copy = tmp_path / "run"
+    shutil.copytree(run_dir, copy)
+    before = json.loads((copy / "metrics.json").read_text())
+    assert cli.main(["eval", str(copy)]) == 0
+    m = json.loads((copy / "metrics.json").read_text())
+    assert tuple(m)[: len(METRIC_KEYS)] == METRIC_KEYS
+    assert m["ate_rmse_m"] is None  # no trajectory.txt: the ground-truth poses
+    assert [r["frame"] for r in m["per_frame"]] == [r["frame"] for r in before["per_frame"]]
+    for k in ("num_frames", "num_keyframes", "num_gaussians", "fps", "overflow", "kf_every"):
+        assert m[k] == before[k], k
+    for k in ("psnr", "ssim", "depth_l1_cm"):
+        assert abs(m[k] - before[k]) < 1e-3 * abs(before[k]), k
 
 
 def test_existing_out_dir_is_refused(run_dir, capsys):

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from igslam_jax.config import HyperConfig, MappingConfig, stack_hypers
+from igslam_jax.evaluation import evaluate_map
 from igslam_jax.mapping import gaussians as gs
 from igslam_jax.mapping.mapper import (
     _densify_and_prune,
@@ -18,12 +19,7 @@ from igslam_jax.mapping.mapper import (
     occlusion_prune,
 )
 from igslam_jax.mapping.render import render
-from igslam_jax.mapping.sequence import (
-    evaluate_map,
-    keyframe_data,
-    map_sequence,
-    map_sequence_batched,
-)
+from igslam_jax.mapping.sequence import keyframe_data, map_sequence, map_sequence_batched
 
 H, W = 24, 32
 K = np.array([28.0, 28.0, 15.5, 11.5], np.float32)
@@ -188,8 +184,8 @@ def test_vmapped_schedules_equal_separate_runs():
                 off = ~np.isclose(a, b, rtol=1e-4, atol=1e-4 * np.abs(b).max())
                 assert off.mean() <= 1e-3, (f, off.sum(), np.abs(a - b).max())
                 np.testing.assert_allclose(a, b, rtol=1e-2, atol=1e-2 * np.abs(b).max())
-            ea = evaluate_map(sb, imgs, deps, vms, K, cfg)
-            eb = evaluate_map(single, imgs, deps, vms, K, cfg)
+            ea = evaluate_map(sb.gaussians, imgs, deps, vms, K, cfg)
+            eb = evaluate_map(single.gaussians, imgs, deps, vms, K, cfg)
             for k in ("psnr", "depth_l1_cm"):
                 np.testing.assert_allclose(ea[k], eb[k], rtol=1e-4)
     # the two schedules really differ
