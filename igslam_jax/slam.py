@@ -44,8 +44,7 @@ from igslam_jax.mapping.mapper import KeyframeData, MapperState, init_mapper, ma
 from igslam_jax.mapping.mapper import metrics_of as mapper_metrics
 from igslam_jax.mapping.postprocess import postprocess
 from igslam_jax.mapping.sequence import eval_renderer
-from igslam_jax.tracking import filler
-from igslam_jax.tracking import track as tracking
+from igslam_jax.tracking import filler, track
 from igslam_jax.tracking.state import KeyframeBuffer, TrackerState
 
 TRACK, FINAL_BA, MAP_ONLY = 0, 1, 2  # `FrameInput.mode`
@@ -124,7 +123,7 @@ def init_state(
     # private copies: `slam_step` donates the state, the caller keeps its hyper / params / key
     hyper, params, key = jax.tree_util.tree_map(jnp.array, (hyper, params, key))
     return SlamState(
-        tracker=tracking.init_state(cfg, params),
+        tracker=track.init_tracker(cfg, params),
         mapper=init_mapper(cfg.mapping, cfg.tracking.kf_max, key),
         next_map=jnp.zeros((), jnp.int32),
         hyper=hyper,
@@ -170,13 +169,18 @@ def slam_step(state: SlamState, frame: FrameInput) -> tuple[SlamState, dict[str,
         `num_keyframes`, `num_gaussians` (() int32).
     """
     cfg = state.cfg
-    tracker, tout = tracking.track_step(
+    # One compiled step serves three operations (`FrameInput.mode`): track a frame; no frame,
+    # run the final global BA; no frame, map the keyframes still unmapped.
+    has_frame = frame.mode == TRACK
+    final_ba = frame.mode == FINAL_BA
+    map_only = frame.mode == MAP_ONLY
+    tracker, tout = track.track_step(
         state.tracker, frame.image, frame.tstamp, state.params, state.hyper, cfg=cfg,
-        no_frame=frame.mode != TRACK, final_ba=frame.mode == FINAL_BA,
+        no_frame=~has_frame, final_ba=final_ba,
     )  # fmt: skip
     # the newest keyframe is settled only once no frame follows (MAP_ONLY, at the end)
-    newest = tracker.kf.count - jnp.where(frame.mode == MAP_ONLY, 1, 2)
-    ready = tracker.initialized & (state.next_map <= newest) & (frame.mode != FINAL_BA)
+    newest = tracker.kf.count - jnp.where(map_only, 1, 2)
+    ready = tracker.initialized & (state.next_map <= newest) & ~final_ba
     mapper = jax.lax.cond(
         ready,
         lambda m: _map_one(m, tracker.kf, state.next_map, state.hyper, cfg),
@@ -238,8 +242,8 @@ def precompile_finish(specs: tuple) -> None:
     step: post-processing, the trajectory filler's chunk and the evaluation render.
 
     `igslam run` calls it in a thread while the first step compiles: XLA compiles outside the GIL
-    and the step's compilation leaves part of the second core idle (73 -> 67 s for the step and
-    these programs on the 2-core machine). Later calls with these shapes reuse the executables.
+    and the step's compilation leaves part of the second core idle, so both finish sooner than
+    one after the other. Later calls with these shapes reuse the executables.
 
     Args:
         specs: `finish_specs(state)` of the state before the first step.

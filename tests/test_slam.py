@@ -58,9 +58,9 @@ def test_finish_and_evaluate(run, monkeypatch):
     cfg, ds, _, state, _ = run
     before = jax.device_get(state.tracker.metrics)
     traced = []
-    track_step = slam.tracking.track_step
+    track_step = slam.track.track_step
     monkeypatch.setattr(
-        slam.tracking, "track_step", lambda *a, **k: traced.append(1) or track_step(*a, **k)
+        slam.track, "track_step", lambda *a, **k: traced.append(1) or track_step(*a, **k)
     )
     compiled = []  # module names of the programs compiled (or read from the disk cache)
     compile_or_get_cached = jax._src.compiler.compile_or_get_cached

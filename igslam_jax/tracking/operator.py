@@ -72,13 +72,8 @@ class UpdateOutput:
     upmask: jax.Array
 
 
-def check_operator(kind: str, params: Any) -> None:
-    """Host-side check of the configured operator (UserError naming the config key)."""
-    if kind not in OPERATORS:
-        raise UserError(
-            f"config key 'tracking.update_operator': expected one of {', '.join(OPERATORS)}, "
-            f"got {kind!r}"
-        )
+def check_params(kind: str, params: Any) -> None:
+    """Host-side check that the droid operator was given its converted weights."""
     if kind == "droid" and params is None:
         raise UserError(
             "config key 'tracking.weights': the droid operator needs converted weights "

@@ -15,7 +15,7 @@ Bad input never crashes and never leaves NaN in the state:
   under `LOST_MATCHED` of what their in-view pixels could match, is rolled back
   (`tracking_lost`) and tracking continues from the previous keyframes.
 
-`finish(state, ...)` runs the final global BA; `track_sequence` then fills non-keyframe poses
+`final_global_ba(state, ...)` runs the final global BA; `track_sequence` then fills non-keyframe poses
 (`filler.fill_trajectory`) and returns every frame's camera→world pose.
 """
 
@@ -56,23 +56,15 @@ def _init_metrics() -> dict[str, jax.Array]:
     return m
 
 
-def init_state(cfg: SlamConfig, params: Any = None) -> TrackerState:
-    """An empty tracker for the configured working resolution and operator."""
+def init_tracker(cfg: SlamConfig, params: Any = None) -> TrackerState:
+    """An empty tracker for the configured working resolution and operator.
+
+    The config is checked by `config.validate` when it is loaded (sizes, window, warmup,
+    operator name); `params` must hold converted weights for the droid operator.
+    """
     tc, cam = cfg.tracking, cfg.camera
-    operator.check_operator(tc.update_operator, params)
+    operator.check_params(tc.update_operator, params)
     H, W = cam.H_out, cam.W_out
-    if H % 8 or W % 8:
-        raise UserError(f"config keys 'camera.H_out/W_out': must be multiples of 8, got {H}x{W}")
-    nw = frontend.window_size(cfg)
-    if tc.kf_max < nw:
-        raise UserError(
-            f"config key 'tracking.kf_max': must be >= frontend_window + {frontend.WINDOW_MARGIN}"
-            f" = {nw}, got {tc.kf_max}"
-        )
-    if tc.warmup < 4 or tc.warmup > tc.frontend_window:
-        raise UserError(
-            f"config key 'tracking.warmup': must be in [4, frontend_window], got {tc.warmup}"
-        )
     blank = jnp.zeros((H, W, 3), jnp.float32)
     feats = operator.encode(tc.update_operator, params, blank)
     h, w = H // 8, W // 8
@@ -268,7 +260,9 @@ def track_step(
     return state, out
 
 
-def finish(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig) -> TrackerState:
+def final_global_ba(
+    state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
+) -> TrackerState:
     """Final global BA over every keyframe, when the buffer was initialised."""
     return jax.lax.cond(
         state.initialized,
@@ -298,7 +292,7 @@ class TrackResult:
     metrics: dict[str, Any]
 
 
-def make_step(cfg: SlamConfig):
+def make_track_step(cfg: SlamConfig):
     """`jax.jit` of `track_step` for one config (the state is donated)."""
     return jax.jit(functools.partial(track_step, cfg=cfg), donate_argnums=0)
 
@@ -316,9 +310,9 @@ def track_sequence(
     n = len(dataset)
     if n == 0:
         raise UserError(f"dataset {getattr(dataset, 'name', '')}: no frames")
-    state = init_state(cfg, params)
+    state = init_tracker(cfg, params)
     cfg = program_config(cfg)  # what the programs read: shared by runs that differ elsewhere
-    step = make_step(cfg)
+    step = make_track_step(cfg)
     stamps = onp.asarray(dataset.timestamps, onp.float64)
     t_start = time.perf_counter()
     bar = tqdm(range(n), desc="track", unit="frame", disable=not progress)
@@ -336,7 +330,7 @@ def track_sequence(
             t_first = time.perf_counter() - t_start  # the step's compilation, mostly
         if progress and i % 10 == 0:
             bar.set_postfix(kf=int(out["num_keyframes"]))
-    state = jax.jit(functools.partial(finish, cfg=cfg))(state, params, hyper)
+    state = jax.jit(functools.partial(final_global_ba, cfg=cfg))(state, params, hyper)
     jax.block_until_ready(state.kf.poses)
     t_track = time.perf_counter() - t_start
     poses = filler.fill_trajectory(state, dataset, params, hyper, cfg=cfg)

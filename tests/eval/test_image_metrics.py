@@ -1,4 +1,5 @@
-"""PSNR / SSIM against float64 numpy/scipy formulas, scikit-image and the ecosystem.md §2.3 values."""
+"""PSNR / SSIM against float64 numpy/scipy formulas, scikit-image and reference values computed
+once with scikit-image on the same noisy images."""
 
 from __future__ import annotations
 
@@ -96,7 +97,7 @@ def test_identical_images():
 
 
 def test_astronaut_noise_values_from_ecosystem_spec():
-    """ecosystem.md §2.3: astronaut + N(0, sigma), one default_rng(0) drawn for sigma in turn."""
+    """Astronaut + N(0, sigma), one default_rng(0) drawn for sigma in turn."""
     img = data.astronaut().astype(np.float64) / 255.0
     rng = np.random.default_rng(0)
     ours, skim = [], []

@@ -32,9 +32,9 @@ def run():
     blank = onp.zeros_like(images[0])
     # normal frames, then a duplicate, a blank frame, a sudden jump back and forth, normal again
     seq = images[:18] + [images[17], blank, images[2], images[25], images[18]] + images[19:]
-    state = track.init_state(cfg)
+    state = track.init_tracker(cfg)
     hyper = cfg.hyper.to_hyper()
-    step = track.make_step(cfg)
+    step = track.make_track_step(cfg)
     outs = []
     for t, img in enumerate(seq):
         state, out = step(state, img, onp.float32(t / 6.0), None, hyper)
@@ -97,7 +97,7 @@ def test_previous_frame_becomes_keyframe_when_the_current_one_cannot_be_matched(
     flow = float(track.motion_filter.motion_filter("matcher", None, *feats, 1e9, True).flow)
     assert flow > 0
     hyper = load_config(None, [*OVERRIDES, f"hyper.motion_thresh={1.5 * flow}"]).hyper.to_hyper()
-    state = track.init_state(cfg)
+    state = track.init_tracker(cfg)
     outs = []
     for t, img in enumerate((img0, img1, onp.ascontiguousarray(img0[::-1, ::-1]))):
         state, out = step(state, img, onp.float32(t / 6.0), None, hyper)
