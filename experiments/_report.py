@@ -1,8 +1,10 @@
 """Writing an experiment's results: a markdown table, the JSON record and a figure.
 
 lines = markdown_table(rows, COLUMNS)           # COLUMNS: (header, key, format) triples
+print(markdown_text(title, lines))              # what the .md file holds
 write_results(out, "bench_x", title, lines, record)  # -> out/bench_x.md, out/bench_x.json
 save_figure(fig, out / "bench_x.png")
+print(table_row(row, COLUMNS))                  # one row of a table printed as it grows
 """
 
 from __future__ import annotations
@@ -24,13 +26,22 @@ def cell(value: Any, fmt: str | Callable[[Any], str] = "") -> str:
     return format(value, fmt) if fmt else str(value)
 
 
+def table_row(row: dict, columns: Sequence[Column]) -> str:
+    """One markdown table line of a row dict (missing keys read as None)."""
+    return "| " + " | ".join(cell(row.get(k), f) for _, k, f in columns) + " |"
+
+
 def markdown_table(rows: Sequence[dict], columns: Sequence[Column]) -> list[str]:
-    """Lines of a markdown table with one row per dict (missing keys read as None)."""
+    """Lines of a markdown table: header, separator and one line per row dict."""
     lines = ["| " + " | ".join(h for h, _, _ in columns) + " |"]
     lines.append("|" + "---|" * len(columns))
-    for row in rows:
-        lines.append("| " + " | ".join(cell(row.get(k), f) for _, k, f in columns) + " |")
+    lines.extend(table_row(row, columns) for row in rows)
     return lines
+
+
+def markdown_text(title: str, lines: Sequence[str]) -> str:
+    """The report text: the title, a blank line and the table lines."""
+    return "\n".join([title, "", *lines])
 
 
 def write_results(
@@ -40,7 +51,7 @@ def write_results(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     md, js = out / f"{stem}.md", out / f"{stem}.json"
-    md.write_text("\n".join([title, "", *lines]) + "\n")
+    md.write_text(markdown_text(title, lines) + "\n")
     js.write_text(json.dumps(record, indent=2) + "\n")
     return md, js
 

@@ -13,22 +13,23 @@ plot of both.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import os
 import sys
 import time
 from pathlib import Path
 
 import jax
-import numpy as onp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ablate_depth_loss import before_after_bars  # noqa: E402
+from _mapping_ablation import (  # noqa: E402
+    BEFORE_AFTER,
+    before_after_bars,
+    synthetic_frames,
+    with_post_iters,
+)
+from _report import markdown_table, markdown_text, write_results  # noqa: E402
 
 from igslam_jax.config import load_config, stack_hypers  # noqa: E402
-from igslam_jax.data.synthetic import SyntheticDataset  # noqa: E402
-from igslam_jax.eval.protocol import eval_frame_indices  # noqa: E402
 from igslam_jax.mapping.sequence import (  # noqa: E402
     evaluate_map,
     keyframe_data,
@@ -42,6 +43,11 @@ SCHEDULES = {
     "const_1.6e-4": (1.6e-4, 1.6e-4),
     "decay_1.6e-4_to_1.6e-6": (1.6e-4, 1.6e-6),
 }
+COLUMNS = [
+    ("position lr (x6)", "schedule", ""),
+    *BEFORE_AFTER,
+    ("#Gaussians", "num_gaussians", ""),
+]
 
 
 def main() -> None:
@@ -57,23 +63,12 @@ def main() -> None:
 
     cache = os.environ.get("IGSLAM_JAX_CACHE", os.path.expanduser("~/.cache/igslam_jax/xla"))
     jax.config.update("jax_compilation_cache_dir", cache)
-    cfg = load_config(args.config, args.set)
-    if args.post_iters >= 0:
-        cfg = dataclasses.replace(
-            cfg, mapping=dataclasses.replace(cfg.mapping, post_process_iters=args.post_iters)
-        )
-    ds = SyntheticDataset(cfg)
-    n = len(ds) if args.frames <= 0 else min(args.frames, len(ds))
-    frames = [ds[i] for i in range(n)]
-    kf_idx = list(range(0, n, args.kf_every))
-    ev_idx = eval_frame_indices(n, kf_idx, every=cfg.eval.every)
+    cfg = with_post_iters(load_config(args.config, args.set), args.post_iters)
+    fr = synthetic_frames(cfg, args.frames, args.kf_every)
+    n, kf_idx, ev_idx = fr.n, fr.kf_idx, fr.ev_idx
     if not ev_idx:
         raise SystemExit("no evaluation frame: choose --kf-every that is not a divisor of 5")
-    w2c = onp.stack([onp.linalg.inv(f.gt_pose) for f in frames]).astype(onp.float32)
-    imgs = onp.stack([f.image for f in frames]).astype(onp.float32)
-    deps = onp.stack([f.gt_depth for f in frames]).astype(onp.float32)
-    intr = frames[0].intrinsics.astype(onp.float32)
-    kfs = keyframe_data(imgs[kf_idx], deps[kf_idx], w2c[kf_idx], intr)
+    kfs = keyframe_data(fr.imgs[kf_idx], fr.deps[kf_idx], fr.w2c[kf_idx], fr.intr)
 
     names = args.schedules.split(",")
     hypers = stack_hypers(
@@ -100,34 +95,26 @@ def main() -> None:
     rows = []
     for b, name in enumerate(names):
         pick = lambda s, b=b: jax.tree_util.tree_map(lambda x: x[b], s)  # noqa: E731
-        ev = (imgs[ev_idx], deps[ev_idx], w2c[ev_idx], intr, cfg.mapping)
+        ev = (*fr.eval_arrays(), cfg.mapping)
         before, after = evaluate_map(pick(mapped), *ev), evaluate_map(pick(post), *ev)
         ng = int(pick(post).gaussians.valid.sum())
         rows.append({"schedule": name, "before": before, "after": after, "num_gaussians": ng})
 
     m = cfg.mapping
-    lines = [
+    title = (
         f"Decay ablation: synthetic seed {cfg.data.synthetic.seed}, {n} frames, "
         f"{len(kf_idx)} keyframes (every {args.kf_every}), {len(ev_idx)} eval frames, "
         f"window {m.window_size}, {m.iters_per_level} it/level, post {m.post_process_iters} it, "
-        f"{len(names)} schedules in one vmapped run: {wall:.0f} s on {jax.devices()[0].platform}",
-        "",
-        "| position lr (x6) | PSNR no post | depth L1 cm no post | PSNR post | depth L1 cm post "
-        "| #Gaussians |",
-        "|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        a, p = r["before"], r["after"]
-        lines.append(
-            f"| {r['schedule']} | {a['psnr']:.2f} | {a['depth_l1_cm']:.3f} | {p['psnr']:.2f} "
-            f"| {p['depth_l1_cm']:.3f} | {r['num_gaussians']} |"
-        )
-    table = "\n".join(lines)
-    print(table)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "ablate_decay.md").write_text(table + "\n")
-    (out / "ablate_decay.json").write_text(json.dumps({"rows": rows, "wall_s": wall}, indent=2))
+        f"{len(names)} schedules in one vmapped run: {wall:.0f} s on {jax.devices()[0].platform}"
+    )
+    report(Path(args.out), title, rows, wall)
+
+
+def report(out: Path, title: str, rows: list[dict], wall: float) -> None:
+    """Print and write the table, the JSON record and the bar plot."""
+    lines = markdown_table(rows, COLUMNS)
+    print(markdown_text(title, lines))
+    write_results(out, "ablate_decay", title, lines, {"rows": rows, "wall_s": wall})
     labels = [r["schedule"].replace("_to_", "\n→ ") for r in rows]
     before_after_bars(rows, labels, out / "ablate_decay.png")
 

@@ -19,61 +19,30 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
+import sys
 import time
 from pathlib import Path
 
 import jax
-import matplotlib
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as onp  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _mapping_ablation import (  # noqa: E402
+    BEFORE_AFTER,
+    before_after_bars,
+    load_keyframes,
+    with_post_iters,
+)
+from _report import markdown_table, markdown_text, write_results  # noqa: E402
 
-from igslam_jax.commands.map import noisy_depth  # noqa: E402
 from igslam_jax.config import load_config  # noqa: E402
-from igslam_jax.data.synthetic import SyntheticDataset  # noqa: E402
-from igslam_jax.eval.protocol import eval_frame_indices  # noqa: E402
-from igslam_jax.mapping.sequence import evaluate_map, keyframe_data, map_sequence  # noqa: E402
+from igslam_jax.mapping.sequence import evaluate_map, map_sequence  # noqa: E402
 
-
-def before_after_bars(rows: list[dict], labels: list[str], path: Path) -> None:
-    """Bar plot of PSNR and depth L1 per row (`before` / `after` post-processing dicts)."""
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
-    x = onp.arange(len(rows))
-    for ax, key, label in (
-        (axes[0], "psnr", "PSNR [dB]"),
-        (axes[1], "depth_l1_cm", "depth L1 [cm]"),
-    ):
-        ax.bar(x - 0.2, [r["before"][key] for r in rows], 0.4, label="no post")
-        ax.bar(x + 0.2, [r["after"][key] for r in rows], 0.4, label="post")
-        ax.set_xticks(x, labels)
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3, axis="y")
-    axes[0].legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def load_keyframes(cfg, frames: int, kf_every: int, depth_noise: float, seed: int = 0):
-    """Synthetic frames -> (KeyframeData, eval arrays (imgs, deps, w2c, intr), n, kf_idx)."""
-    ds = SyntheticDataset(cfg)
-    n = len(ds) if frames <= 0 else min(frames, len(ds))
-    fr = [ds[i] for i in range(n)]
-    kf_idx = list(range(0, n, kf_every))
-    ev = eval_frame_indices(n, kf_idx, every=cfg.eval.every)
-    w2c = onp.stack([onp.linalg.inv(f.gt_pose) for f in fr]).astype(onp.float32)
-    imgs = onp.stack([f.image for f in fr]).astype(onp.float32)
-    deps = onp.stack([f.gt_depth for f in fr]).astype(onp.float32)
-    intr = fr[0].intrinsics.astype(onp.float32)
-    rng = onp.random.default_rng(seed)
-    noisy = [noisy_depth(deps[i], depth_noise, rng) for i in kf_idx]
-    kfs = keyframe_data(
-        imgs[kf_idx], onp.stack([d for d, _ in noisy]), w2c[kf_idx], intr,
-        variances=onp.stack([v for _, v in noisy]),
-    )  # fmt: skip
-    return kfs, (imgs[ev], deps[ev], w2c[ev], intr), n, kf_idx
+COLUMNS = [
+    ("depth loss", "variant", ""),
+    *BEFORE_AFTER,
+    ("#Gaussians", "num_gaussians", ""),
+    ("wall s", "wall_s", ".0f"),
+]
 
 
 def main() -> None:
@@ -87,11 +56,7 @@ def main() -> None:
     ap.add_argument("--out", default="experiments/results")
     args = ap.parse_args()
 
-    cfg = load_config(args.config, args.set)
-    if args.post_iters >= 0:
-        cfg = dataclasses.replace(
-            cfg, mapping=dataclasses.replace(cfg.mapping, post_process_iters=args.post_iters)
-        )
+    cfg = with_post_iters(load_config(args.config, args.set), args.post_iters)
     kfs, ev, n, kf_idx = load_keyframes(cfg, args.frames, args.kf_every, args.depth_noise)
     weighted = cfg.mapping.depth_weight if cfg.mapping.depth_weight != "none" else "inv_std"
     variants = {
@@ -115,31 +80,22 @@ def main() -> None:
         print(name, before, after, f"{wall:.0f} s", flush=True)
 
     m = cfg.mapping
-    lines = [
+    title = (
         f"Depth-loss ablation: synthetic seed {cfg.data.synthetic.seed}, {n} frames, "
         f"{len(kf_idx)} keyframes (every {args.kf_every}), {ev[0].shape[0]} eval frames, depth "
         f"noise std {args.depth_noise} z^2, window {m.window_size}, {m.iters_per_level} it/level, "
-        f"post {m.post_process_iters} it, {jax.devices()[0].platform}",
-        "",
-        "| depth loss | PSNR no post | depth L1 cm no post | PSNR post | depth L1 cm post "
-        "| #Gaussians | wall s |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        a, p = r["before"], r["after"]
-        lines.append(
-            f"| {r['variant']} | {a['psnr']:.2f} | {a['depth_l1_cm']:.3f} | {p['psnr']:.2f} "
-            f"| {p['depth_l1_cm']:.3f} | {r['num_gaussians']} | {r['wall_s']:.0f} |"
-        )
-    table = "\n".join(lines)
-    print(table)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "ablate_depth_loss.md").write_text(table + "\n")
-    (out / "ablate_depth_loss.json").write_text(json.dumps(rows, indent=2))
-    before_after_bars(
-        rows, [r["variant"].split(" ")[0] for r in rows], out / "ablate_depth_loss.png"
+        f"post {m.post_process_iters} it, {jax.devices()[0].platform}"
     )
+    report(Path(args.out), title, rows)
+
+
+def report(out: Path, title: str, rows: list[dict]) -> None:
+    """Print and write the table, the JSON record and the bar plot."""
+    lines = markdown_table(rows, COLUMNS)
+    print(markdown_text(title, lines))
+    write_results(out, "ablate_depth_loss", title, lines, rows)
+    labels = [r["variant"].split(" ")[0] for r in rows]
+    before_after_bars(rows, labels, out / "ablate_depth_loss.png")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import sys
 import time
 from pathlib import Path
@@ -27,11 +26,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ablate_depth_loss import load_keyframes  # noqa: E402
+from _mapping_ablation import load_keyframes  # noqa: E402
+from _report import markdown_table, markdown_text, save_figure, write_results  # noqa: E402
 
 from igslam_jax.config import load_config  # noqa: E402
 from igslam_jax.mapping.postprocess import postprocess  # noqa: E402
 from igslam_jax.mapping.sequence import evaluate_map, map_sequence  # noqa: E402
+
+COLUMNS = [
+    ("beta (iterations)", "beta", ""),
+    ("PSNR", "psnr", ".2f"),
+    ("depth L1 cm", "depth_l1_cm", ".3f"),
+    ("post-processing s", "wall_s", ".0f"),
+]
 
 
 def main() -> None:
@@ -68,25 +75,20 @@ def main() -> None:
         print(rows[-1], flush=True)
 
     m = cfg.mapping
-    lines = [
+    title = (
         f"Post-processing ablation: synthetic seed {cfg.data.synthetic.seed}, {n} frames, "
         f"{len(kf_idx)} keyframes (every {args.kf_every}), {ev[0].shape[0]} eval frames, "
         f"depth noise {args.depth_noise}, window {m.window_size}, {m.iters_per_level} it/level; "
-        f"mapping {t_map:.0f} s on {jax.devices()[0].platform}",
-        "",
-        "| beta (iterations) | PSNR | depth L1 cm | post-processing s |",
-        "|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['beta']} | {r['psnr']:.2f} | {r['depth_l1_cm']:.3f} | {r['wall_s']:.0f} |"
-        )
-    table = "\n".join(lines)
-    print(table)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "ablate_postprocess.md").write_text(table + "\n")
-    (out / "ablate_postprocess.json").write_text(json.dumps(rows, indent=2))
+        f"mapping {t_map:.0f} s on {jax.devices()[0].platform}"
+    )
+    report(Path(args.out), title, rows)
+
+
+def report(out: Path, title: str, rows: list[dict]) -> None:
+    """Print and write the table, the JSON record and the plot against beta."""
+    lines = markdown_table(rows, COLUMNS)
+    print(markdown_text(title, lines))
+    write_results(out, "ablate_postprocess", title, lines, rows)
     fig, ax = plt.subplots(figsize=(5, 3.5))
     b = [r["beta"] for r in rows]
     ax.plot(b, [r["psnr"] for r in rows], "o-", color="tab:blue")
@@ -96,8 +98,7 @@ def main() -> None:
     ax2.plot(b, [r["depth_l1_cm"] for r in rows], "s--", color="tab:red")
     ax2.set_ylabel("depth L1 [cm]", color="tab:red")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "ablate_postprocess.png", dpi=120)
+    save_figure(fig, out / "ablate_postprocess.png")
 
 
 if __name__ == "__main__":

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import argparse
 import resource
+import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -24,8 +26,11 @@ import numpy as onp
 import scipy.optimize
 import scipy.sparse
 
-from igslam_jax.geometry import lie, projective
-from igslam_jax.tracking import ba
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import markdown_table, table_row  # noqa: E402
+
+from igslam_jax.geometry import lie, projective  # noqa: E402
+from igslam_jax.tracking import ba  # noqa: E402
 
 H, W = 48, 64
 
@@ -168,6 +173,20 @@ def bench_scipy(prob: dict, iters: int) -> tuple[float, float, float]:
     return 1e3 * dt / max(res.njev, 1), cost0, float(2 * res.cost)
 
 
+COLUMNS = [  # the scipy columns hold text: "not run" / "-" above --peer-max-n
+    ("N", "n", ""),
+    ("E", "e", ""),
+    ("JAX Schur ms/iter", "ms", ".1f"),
+    ("compile s", "compile_s", ".1f"),
+    ("cost start -> end", "cost", lambda c: f"{c[0]:.4g} -> {c[1]:.4g}"),
+    ("scipy trf/lsmr ms/iter", "peer_ms", ""),
+    ("scipy cost end", "peer_cost", ""),
+    ("ratio", "ratio", ""),
+    ("peak RSS MB", "rss_mb", ".0f"),
+    ("edge overflow", "overflow", ""),
+]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="8x30,16x60,200x1000")
@@ -182,26 +201,20 @@ def main() -> None:
     )
     a = ap.parse_args()
     print(f"jax {jax.__version__} {jax.devices()[0].platform}, float32, {H}x{W} depth per keyframe")
-    print(
-        "| N | E | JAX Schur ms/iter | compile s | cost start -> end | scipy trf/lsmr ms/iter"
-        " | scipy cost end | ratio | peak RSS MB | edge overflow |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("\n".join(markdown_table([], COLUMNS)))
     for s in a.sizes.split(","):
         n, e = map(int, s.split("x"))
         prob = make_problem(n, e)
         degree = a.max_degree or int(onp.bincount(onp.asarray(prob["ii"])).max())
         ms, comp, c0, c1, over = bench_jax(prob, a.iters, degree)
+        row = {"n": n, "e": e, "ms": ms, "compile_s": comp, "cost": (c0, c1), "overflow": over}
         if n <= a.peer_max_n:
             pms, _, pc1 = bench_scipy(prob, a.peer_iters)
-            peer = f"{pms:.0f} | {pc1:.4g} | {pms / ms:.1f}x"
+            row.update(peer_ms=f"{pms:.0f}", peer_cost=f"{pc1:.4g}", ratio=f"{pms / ms:.1f}x")
         else:
-            peer = "not run | - | -"
-        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        print(
-            f"| {n} | {e} | {ms:.1f} | {comp:.1f} | {c0:.4g} -> {c1:.4g} | {peer} | {rss:.0f} | {over} |",
-            flush=True,
-        )
+            row.update(peer_ms="not run", peer_cost="-", ratio="-")
+        row["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print(table_row(row, COLUMNS), flush=True)
 
 
 if __name__ == "__main__":

@@ -22,14 +22,23 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
+import sys
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as onp
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import markdown_table, markdown_text, write_results  # noqa: E402
+
 B1, B2, EPS = 0.9, 0.999, 1e-15
+COLUMNS = [
+    ("quantity", "quantity", ""),
+    ("autodiff", "autodiff", ".6e"),
+    ("finite diff", "fd", ".6e"),
+    ("rel. error", "rel", ".2e"),
+]
 
 TINY = [
     "camera.H=24", "camera.W=32", "camera.fx=24", "camera.fy=24", "camera.cx=15.5",
@@ -239,6 +248,12 @@ def check_ba(dtype, rel_step: float, directions: int = 3):
     return onp.asarray(ad), onp.asarray(fd), float(jnp.linalg.norm(grad))
 
 
+def _row(quantity: str, autodiff: float, fd: float) -> dict:
+    """One table row: both derivatives and their relative error."""
+    rel = abs(autodiff - fd) / max(abs(fd), 1e-30)
+    return {"quantity": quantity, "autodiff": autodiff, "fd": fd, "rel": rel}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--x64", action="store_true", help="float64 (tighter finite differences)")
@@ -252,34 +267,22 @@ def main() -> None:
     g, fd = check_decay(dtype, args.iters, step)
     ad, fdb, gnorm = check_ba(dtype, 1e-6 if args.x64 else 1e-2)
     names = ("lr_means_init", "lr_means_final", "lr_tau")
-    lines = [
+    rows = [
+        _row(f"d loss / d {name} ({args.iters} mapping its)", g[k], fd[k])
+        for k, name in enumerate(names)
+    ] + [_row(f"d loss / d targets . v{k} (through BA)", ad[k], fdb[k]) for k in range(len(ad))]
+    title = (
         f"Gradients of a final rendering loss ({'float64' if args.x64 else 'float32'}), "
-        "autodiff vs central finite differences",
-        "",
-        "| quantity | autodiff | finite diff | rel. error |",
-        "|---|---|---|---|",
-    ]
-    for k, name in enumerate(names):
-        lines.append(f"| d loss / d {name} ({args.iters} mapping its) | {g[k]:.6e} | {fd[k]:.6e} "
-                     f"| {abs(g[k] - fd[k]) / max(abs(fd[k]), 1e-30):.2e} |")  # fmt: skip
-    for k in range(len(ad)):
-        lines.append(f"| d loss / d targets . v{k} (through BA) | {ad[k]:.6e} | {fdb[k]:.6e} "
-                     f"| {abs(ad[k] - fdb[k]) / max(abs(fdb[k]), 1e-30):.2e} |")  # fmt: skip
-    table = "\n".join(lines)
-    print(table)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "grad_through_pipeline.md").write_text(table + "\n")
-    (out / "grad_through_pipeline.json").write_text(
-        json.dumps(
-            {
-                "decay": [g.tolist(), fd.tolist()],
-                "ba": [ad.tolist(), fdb.tolist()],
-                "ba_grad_norm": gnorm,
-            },
-            indent=2,
-        )  # fmt: skip
+        "autodiff vs central finite differences"
     )
+    lines = markdown_table(rows, COLUMNS)
+    print(markdown_text(title, lines))
+    record = {
+        "decay": [g.tolist(), fd.tolist()],
+        "ba": [ad.tolist(), fdb.tolist()],
+        "ba_grad_norm": gnorm,
+    }
+    write_results(args.out, "grad_through_pipeline", title, lines, record)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ map size = valid Gaussians and the PLY bytes. Writes a markdown table and a per-
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,6 +24,9 @@ import numpy as onp
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import markdown_table, markdown_text, save_figure, write_results  # noqa: E402
+
 from igslam_jax import slam  # noqa: E402
 from igslam_jax.config import load_config  # noqa: E402
 from igslam_jax.data.registry import open_dataset, resolve_camera  # noqa: E402
@@ -31,6 +34,10 @@ from igslam_jax.io.ply import write_ply  # noqa: E402
 from igslam_jax.io.rundir import peak_rss_mb  # noqa: E402
 
 KINDS = ("tracking only", "keyframe", "keyframe + mapping cycle", "global BA")
+COLUMNS = [
+    ("quantity", "quantity", ""),
+    ("value", "value", lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)),
+]
 
 
 def _kind(out: dict, global_ba: bool) -> str:
@@ -103,25 +110,24 @@ def main() -> None:
         }
     )
     dev = jax.devices()[0]
-    lines = [
+    title = (
         f"Runtime and memory: {ds.name}, {cfg.camera.W_out}x{cfg.camera.H_out}, "
-        f"{dev.platform} ({dev.device_kind}), 1 process",
-        "",
-        "| quantity | value |",
-        "|---|---|",
-    ]
-    for k, v in row.items():
-        lines.append(
-            f"| {k} | {'n/a' if v is None else (f'{v:.3f}' if isinstance(v, float) else v)} |"
-        )
-    table = "\n".join(lines)
-    print(table)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "runtime_memory.md").write_text(table + "\n")
-    (out / "runtime_memory.json").write_text(json.dumps(row, indent=2))
+        f"{dev.platform} ({dev.device_kind}), 1 process"
+    )
+    report(Path(args.out), title, row, steady, kind)
+
+
+def report(out: Path, title: str, row: dict, steady: onp.ndarray, kind: onp.ndarray) -> None:
+    """Print and write the quantity / value table, the JSON record and the per-frame plot.
+
+    Args:
+        steady: (n - 1,) seconds of frames 1.. ; kind: (n - 1,) their `KINDS` entries.
+    """
+    lines = markdown_table([{"quantity": k, "value": v} for k, v in row.items()], COLUMNS)
+    print(markdown_text(title, lines))
+    write_results(out, "runtime_memory", title, lines, row)
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    idx = onp.arange(1, n)
+    idx = onp.arange(1, len(steady) + 1)
     for k, marker in zip(KINDS, ".osx", strict=True):
         sel = kind == k
         ax.plot(idx[sel], 1e3 * steady[sel], marker, ms=4, label=k)
@@ -130,8 +136,7 @@ def main() -> None:
     ax.set_yscale("log")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "runtime_memory.png", dpi=120)
+    save_figure(fig, out / "runtime_memory.png")
 
 
 if __name__ == "__main__":
