@@ -35,16 +35,14 @@ from igslam_jax.data.preprocess import (
     to_rgb,
 )
 from igslam_jax.errors import UserError, where
+from igslam_jax.io.text_rows import content_lines
 from igslam_jax.io.trajectory import read_euroc_groundtruth
 
 
 def read_image_list(path: Path) -> tuple[onp.ndarray, list[str]]:
     """Read `cam0/data.csv` -> (N,) int64 nanosecond timestamps and the N file names."""
     times, names = [], []
-    for lineno, line in enumerate(require_file(path, "image list").read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
+    for lineno, s in content_lines(require_file(path, "image list").read_text().splitlines()):
         fields = [f.strip() for f in s.split(",")]
         if len(fields) != 2 or not fields[1]:
             raise UserError(f"{where(path, lineno)}: expected 'timestamp_ns,filename', got {s!r}")

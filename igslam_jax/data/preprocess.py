@@ -28,6 +28,7 @@ import numpy as onp
 
 from igslam_jax.config import CameraConfig, DataConfig, SlamConfig
 from igslam_jax.data.frame import Frame
+from igslam_jax.data.frame_list import FrameList
 from igslam_jax.data.working_size import with_working_size
 from igslam_jax.errors import UserError
 
@@ -252,7 +253,7 @@ def pose_or_none(pose: onp.ndarray | None) -> onp.ndarray | None:
     return pose.copy()
 
 
-class ImageSequence:
+class ImageSequence(FrameList):
     """A clipped, lazily loaded list of colour files with optional depth files and GT poses.
 
     Readers collect the full (associated) lists, then this class applies start_idx / stride /
@@ -278,38 +279,24 @@ class ImageSequence:
         remap: tuple[onp.ndarray, onp.ndarray] | None = None,
     ):
         keep = select_indices(len(colors), cfg.data, name)
-        self.name = name
-        self.camera = with_working_size(camera or cfg.camera)
-        self._colors = [colors[i] for i in keep]
-        self._depths = [depths[i] for i in keep] if depths is not None else None
-        self._timestamps = onp.asarray(timestamps, onp.float64)[keep]
-        self._gt = None
+        gt = None
         if gt_poses is not None:
             gt = onp.array(gt_poses, onp.float64)[keep]
             gt[~onp.isfinite(gt).all(axis=(1, 2))] = onp.nan  # one marker for invalid poses
-            self._gt = gt
+        super().__init__(name, onp.asarray(timestamps, onp.float64)[keep], gt)
+        self.camera = with_working_size(camera or cfg.camera)
+        self._colors = [colors[i] for i in keep]
+        self._depths = [depths[i] for i in keep] if depths is not None else None
         self._color_hw = color_hw
         self._remap = remap
         self._intrinsics = onp.asarray(self.camera.intrinsics_out(), onp.float64)
-
-    def __len__(self) -> int:
-        return len(self._colors)
-
-    @property
-    def timestamps(self) -> onp.ndarray:  # (N,) float64 seconds
-        return self._timestamps
-
-    @property
-    def gt_poses(self) -> onp.ndarray | None:  # (N, 4, 4) c2w, NaN rows where invalid
-        return self._gt
 
     def read_color(self, path: Path) -> onp.ndarray:
         """Raw (H, W, 3) uint8 RGB of one colour file (readers may override)."""
         return read_rgb(path)
 
     def __getitem__(self, i: int) -> Frame:
-        if not 0 <= i < len(self):
-            raise IndexError(f"frame {i} out of range for {len(self)} frames")
+        self.check_index(i)
         path = self._colors[i]
         image = prepare_image(
             self.read_color(path),

@@ -14,25 +14,17 @@ import numpy as onp
 from igslam_jax.config import SlamConfig
 from igslam_jax.data.preprocess import ImageSequence, natural_sorted, require_dir, require_file
 from igslam_jax.errors import UserError, where
+from igslam_jax.io.text_rows import content_lines, parse_floats
 
 
 def read_matrix_lines(path: Path) -> onp.ndarray:
     """Read a file of 16-float lines (row-major 4x4 poses) -> (N, 4, 4) float64."""
     rows = []
-    for lineno, line in enumerate(require_file(path, "trajectory").read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
+    for lineno, s in content_lines(require_file(path, "trajectory").read_text().splitlines()):
         fields = s.split()
         if len(fields) != 16:
             raise UserError(f"{where(path, lineno)}: expected 16 numbers, found {len(fields)}")
-        try:
-            row = [float(f) for f in fields]
-        except ValueError:
-            raise UserError(f"{where(path, lineno)}: non-numeric value in pose line") from None
-        if not onp.all(onp.isfinite(row)):
-            raise UserError(f"{where(path, lineno)}: non-finite value in pose line")
-        rows.append(row)
+        rows.append(parse_floats(path, lineno, fields, "pose"))
     return onp.asarray(rows, onp.float64).reshape(-1, 4, 4)
 
 

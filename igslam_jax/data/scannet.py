@@ -22,6 +22,7 @@ import numpy as onp
 from igslam_jax.config import SlamConfig
 from igslam_jax.data.preprocess import ImageSequence, require_dir, require_file
 from igslam_jax.errors import UserError, where
+from igslam_jax.io.text_rows import parse_floats
 
 
 def read_pose_file(path: Path) -> onp.ndarray:
@@ -34,10 +35,7 @@ def read_pose_file(path: Path) -> onp.ndarray:
         fields = s.split()
         if len(fields) != 4:
             raise UserError(f"{where(path, lineno)}: expected 4 numbers, found {len(fields)}")
-        try:
-            rows.append([float(f) for f in fields])
-        except ValueError:
-            raise UserError(f"{where(path, lineno)}: non-numeric value in pose line") from None
+        rows.append(parse_floats(path, lineno, fields, "pose", finite=False))
     if len(rows) != 4:
         raise UserError(f"{path}: expected 4 pose lines, found {len(rows)}")
     return onp.asarray(rows, onp.float64)

@@ -50,6 +50,7 @@ from tqdm import tqdm
 from igslam_jax.config import SlamConfig, config_to_dict
 from igslam_jax.data import nuisance, synthetic_scene, synthetic_sequence, trajectory_path
 from igslam_jax.data.frame import Frame
+from igslam_jax.data.frame_list import FrameList
 from igslam_jax.data.preprocess import select_indices
 from igslam_jax.data.synthetic_scene import SyntheticScene
 from igslam_jax.data.synthetic_sequence import SyntheticSequence
@@ -93,7 +94,7 @@ class _View:
         return h.hexdigest()[:16]
 
 
-class SyntheticDataset:
+class SyntheticDataset(FrameList):
     """The built-in synthetic scene as a random-access `Dataset` of `Frame`s.
 
     Shapes:
@@ -108,11 +109,10 @@ class SyntheticDataset:
     def __init__(self, cfg: SlamConfig, *, cache_dir: str | os.PathLike | None = "default"):
         syn = cfg.data.synthetic
         self.sequence = SyntheticSequence.from_config(syn)
-        self.name = f"synthetic-seed{syn.seed}"
+        name = f"synthetic-seed{syn.seed}"
         self.scene: SyntheticScene = self.sequence.scene
-        self._keep = select_indices(syn.num_frames, cfg.data, f"synthetic scene {self.name}")
-        self._timestamps = self.sequence.timestamps[self._keep]
-        self._gt = self.sequence.c2w[self._keep]
+        self._keep = select_indices(syn.num_frames, cfg.data, f"synthetic scene {name}")
+        super().__init__(name, self.sequence.timestamps[self._keep], self.sequence.c2w[self._keep])
         cam = cfg.camera
         intr = tuple(float(v) for v in cam.intrinsics_out())
         self._intrinsics = onp.asarray(intr, onp.float64)
@@ -124,17 +124,6 @@ class SyntheticDataset:
         frame_bytes = cam.W_out * cam.H_out * 16
         self._memory_slots = max(1, _MEMORY_BUDGET // frame_bytes)
         self._memory: dict[int, tuple[onp.ndarray, onp.ndarray]] = {}
-
-    def __len__(self) -> int:
-        return len(self._keep)
-
-    @property
-    def timestamps(self) -> onp.ndarray:  # (N,) float64 seconds
-        return self._timestamps
-
-    @property
-    def gt_poses(self) -> onp.ndarray:  # (N, 4, 4) float64 camera-to-world
-        return self._gt
 
     def _render(self, i: int) -> tuple[onp.ndarray, onp.ndarray]:
         if i in self._memory:
@@ -154,8 +143,7 @@ class SyntheticDataset:
         return rgb, depth
 
     def __getitem__(self, i: int) -> Frame:
-        if not 0 <= i < len(self):
-            raise IndexError(f"frame {i} out of range for {len(self)} frames")
+        self.check_index(i)
         rgb, depth = self._render(i)
         return Frame(
             index=i,

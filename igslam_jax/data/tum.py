@@ -17,6 +17,7 @@ import numpy as onp
 from igslam_jax.config import SlamConfig
 from igslam_jax.data.preprocess import ImageSequence, nearest, require_dir, require_file
 from igslam_jax.errors import UserError, where
+from igslam_jax.io.text_rows import content_lines
 from igslam_jax.io.trajectory import read_tum_trajectory
 
 
@@ -27,10 +28,7 @@ def read_file_list(path: Path) -> tuple[onp.ndarray, list[str]]:
         (N,) float64 timestamps and the N relative paths.
     """
     times, names = [], []
-    for lineno, line in enumerate(require_file(path, "file list").read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
+    for lineno, s in content_lines(require_file(path, "file list").read_text().splitlines()):
         fields = s.split()
         if len(fields) != 2:
             raise UserError(f"{where(path, lineno)}: expected 'timestamp path', got {s!r}")

@@ -19,6 +19,7 @@ import numpy as onp
 from igslam_jax.config import SlamConfig
 from igslam_jax.data.folder import calib_path, camera_with_calib
 from igslam_jax.data.frame import Frame
+from igslam_jax.data.frame_list import FrameList
 from igslam_jax.data.preprocess import prepare_image, require_file, select_indices, to_rgb
 from igslam_jax.data.working_size import camera_for_frames
 from igslam_jax.errors import UserError
@@ -31,7 +32,7 @@ def _open(path: Path) -> cv2.VideoCapture:
     return cap
 
 
-class VideoDataset:
+class VideoDataset(FrameList):
     """Frames of one video file, clipped by start_idx / stride / max_frames."""
 
     def __init__(self, cfg: SlamConfig):
@@ -43,7 +44,6 @@ class VideoDataset:
                 f"'fx fy cx cy [k1 k2 p1 p2 [k3]]' (none set, no {path.parent / 'calib.txt'})"
             )
         camera = camera_with_calib(cfg.camera, calib)
-        self.name = path.stem
         self._path = path
         cap = _open(path)
         fps = cap.get(cv2.CAP_PROP_FPS)
@@ -55,21 +55,10 @@ class VideoDataset:
         self._keep = select_indices(count, cfg.data, str(path))
         self._raw_hw = first.shape[:2]  # (H, W) of frame 0; every frame must have it
         self.camera = camera_for_frames(camera, self._raw_hw)
-        self._timestamps = self._keep / (fps if fps > 0 else 1.0)
+        super().__init__(path.stem, self._keep / (fps if fps > 0 else 1.0), None)
         self._intrinsics = onp.asarray(self.camera.intrinsics_out(), onp.float64)
         self._cap: cv2.VideoCapture | None = None
         self._next = 0  # index of the frame the open capture decodes next
-
-    def __len__(self) -> int:
-        return len(self._keep)
-
-    @property
-    def timestamps(self) -> onp.ndarray:  # (N,) float64 seconds
-        return self._timestamps
-
-    @property
-    def gt_poses(self) -> None:
-        return None
 
     def _raw(self, k: int) -> onp.ndarray:
         """Decoded frame k of the file: (H, W, 3) uint8 RGB."""
@@ -88,8 +77,7 @@ class VideoDataset:
         return to_rgb(img)
 
     def __getitem__(self, i: int) -> Frame:
-        if not 0 <= i < len(self):
-            raise IndexError(f"frame {i} out of range for {len(self)} frames")
+        self.check_index(i)
         k = int(self._keep[i])
         name = f"{self._path}#{k}"
         return Frame(

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from igslam_jax.errors import UserError, where
+from igslam_jax.io.text_rows import content_lines, parse_floats
 
 _TUM_HEADER = "# timestamp tx ty tz qx qy qz qw (camera-to-world, seconds)\n"
 _EUROC_COLUMNS = 17
@@ -102,23 +103,14 @@ def _parse_rows(
     Returns the 1-based line numbers and a (N, ncols) float64 array.
     """
     linenos, rows = [], []
-    for lineno, line in enumerate(_read_lines(path), start=1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
+    for lineno, s in content_lines(_read_lines(path)):
         fields = [f.strip() for f in s.split(sep)]
         if len(fields) != ncols:
             raise UserError(
                 f"{where(path, lineno)}: expected {ncols} {what} columns, found {len(fields)}"
             )
-        try:
-            values = [float(f) for f in fields]
-        except ValueError:
-            raise UserError(f"{where(path, lineno)}: non-numeric value in {what} line") from None
-        if not np.all(np.isfinite(values)):
-            raise UserError(f"{where(path, lineno)}: non-finite value in {what} line")
         linenos.append(lineno)
-        rows.append(values)
+        rows.append(parse_floats(path, lineno, fields, what))
     if not rows:
         raise UserError(f"{path}: no poses in {what} file")
     return linenos, np.asarray(rows, dtype=np.float64)
