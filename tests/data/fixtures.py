@@ -121,6 +121,11 @@ def _quat_xyzw(T: onp.ndarray) -> onp.ndarray:
 # dataset layouts
 
 
+def _numbers_line(values) -> str:
+    """One text line of the values, exactly (%.17g), space-separated."""
+    return " ".join(f"{v:.17g}" for v in values) + "\n"
+
+
 def write_tum(
     root: Path,
     rgb: onp.ndarray,
@@ -157,8 +162,7 @@ def write_tum(
         "# timestamp tx ty tz qx qy qz qw\n",
     ]
     for t, T, qq in zip(t_gt, c2w_gt, q, strict=True):
-        vals = " ".join(f"{v:.17g}" for v in (*T[:3, 3], *qq))
-        lines.append(f"{t:.6f} {vals}\n")
+        lines.append(f"{t:.6f} {_numbers_line((*T[:3, 3], *qq))}")
     (root / "groundtruth.txt").write_text("".join(lines))
     return root
 
@@ -175,7 +179,7 @@ def write_replica(
     for i, (im, d) in enumerate(zip(rgb, depth_m, strict=True)):
         write_png_rgb(root / "results" / f"frame{i:06d}{color_suffix}", im)
         write_depth_png(root / "results" / f"depth{i:06d}.png", d, depth_scale)
-    rows = [" ".join(f"{v:.17g}" for v in T.reshape(-1)) + "\n" for T in c2w]
+    rows = [_numbers_line(T.reshape(-1)) for T in c2w]
     (root / "traj.txt").write_text("".join(rows))
     return root
 
@@ -194,9 +198,7 @@ def write_scannet(
         write_png_rgb(base / "color" / f"{i}.jpg", im)
         write_depth_png(base / "depth" / f"{i}.png", d, depth_scale)
         (base / "pose").mkdir(parents=True, exist_ok=True)
-        (base / "pose" / f"{i}.txt").write_text(
-            "".join(" ".join(f"{v:.17g}" for v in row) + "\n" for row in T)
-        )
+        (base / "pose" / f"{i}.txt").write_text("".join(_numbers_line(row) for row in T))
     return root
 
 

@@ -29,28 +29,29 @@ def _total_loss(g, kfs, n):
     return out
 
 
+def _gaussians(x: np.ndarray, y: np.ndarray, scale: float) -> gs.GaussianBuffer:
+    """A CFG.g_max buffer holding n = len(x) grey isotropic Gaussians at (x, y, 4) ((n,) each)."""
+    n = len(x)
+    g = dataclasses.replace(
+        gs.empty_gaussians(CFG.g_max),
+        means=jnp.zeros((CFG.g_max, 3))
+        .at[:n]
+        .set(jnp.asarray(np.stack([x, y, np.full(n, 4.0)], 1), jnp.float32)),
+        log_scales=jnp.full((CFG.g_max, 3), np.log(scale)),
+        logit_opacities=jnp.zeros(CFG.g_max),
+        colors=jnp.full((CFG.g_max, 3), 0.5),
+        valid=jnp.arange(CFG.g_max) < n,
+    )
+    return gs.prune(g, ~g.valid)
+
+
 def test_postprocess_lowers_loss_and_ignores_invalid_slots():
     kfs = _scene(n_kf=2)
     # garbage in the invalid slots must never be drawn
     kfs = dataclasses.replace(kfs, images=kfs.images.at[2:].set(jnp.nan))
     rng = np.random.default_rng(0)
     n = 300
-    g = dataclasses.replace(
-        gs.empty_gaussians(CFG.g_max),
-        means=jnp.zeros((CFG.g_max, 3))
-        .at[:n]
-        .set(
-            jnp.asarray(
-                np.stack([rng.uniform(-2, 2, n), rng.uniform(-1.5, 1.5, n), np.full(n, 4.0)], 1),
-                jnp.float32,
-            )
-        ),
-        log_scales=jnp.full((CFG.g_max, 3), np.log(0.15)),
-        logit_opacities=jnp.zeros(CFG.g_max),
-        colors=jnp.full((CFG.g_max, 3), 0.5),
-        valid=jnp.arange(CFG.g_max) < n,
-    )
-    g = gs.prune(g, ~g.valid)
+    g = _gaussians(rng.uniform(-2, 2, n), rng.uniform(-1.5, 1.5, n), scale=0.15)
     st = dataclasses.replace(
         init_mapper(CFG, 4, jax.random.PRNGKey(0)), gaussians=g, opt=adam_init(g)
     )
@@ -73,22 +74,7 @@ def test_position_lr_replays_the_last_span_of_the_schedule():
     )
     n = 50
     rng = np.random.default_rng(1)
-    g = dataclasses.replace(
-        gs.empty_gaussians(CFG.g_max),
-        means=jnp.zeros((CFG.g_max, 3))
-        .at[:n]
-        .set(
-            jnp.asarray(
-                np.stack([rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), np.full(n, 4.0)], 1),
-                jnp.float32,
-            )
-        ),
-        log_scales=jnp.full((CFG.g_max, 3), np.log(0.3)),
-        logit_opacities=jnp.zeros(CFG.g_max),
-        colors=jnp.full((CFG.g_max, 3), 0.5),
-        valid=jnp.arange(CFG.g_max) < n,
-    )
-    g = gs.prune(g, ~g.valid)
+    g = _gaussians(rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), scale=0.3)
     st = dataclasses.replace(
         init_mapper(CFG, 1, jax.random.PRNGKey(0)), gaussians=g, opt=adam_init(g)
     )
