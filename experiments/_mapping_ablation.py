@@ -1,6 +1,7 @@
 """What the mapping ablations share: the synthetic frames and keyframes they map, the
 before / after post-processing columns of their tables and the bar plot of both.
 
+ap = ablation_parser(__doc__)            # --config --set --frames --kf-every
 frames = synthetic_frames(cfg, 60, 4)     # GT poses and depth, keyframe / eval indices
 kfs, ev, n, kf_idx = load_keyframes(cfg, 60, 4, depth_noise=0.02)
 COLUMNS = [("variant", "variant", ""), *BEFORE_AFTER]
@@ -9,6 +10,7 @@ before_after_bars(rows, labels, out / "ablate_x.png")
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import sys
 from pathlib import Path
@@ -53,6 +55,16 @@ class SyntheticFrames:
         """(imgs, deps, w2c, intr) of the evaluation frames (`evaluate_map`'s arguments)."""
         ev = self.ev_idx
         return self.imgs[ev], self.deps[ev], self.w2c[ev], self.intr
+
+
+def ablation_parser(doc: str) -> argparse.ArgumentParser:
+    """The arguments every ablation takes: --config, --set, --frames, --kf-every."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--config", default=None)
+    ap.add_argument("--set", action="append", default=[], help="config override key=value")
+    ap.add_argument("--frames", type=int, default=0, help="use the first N frames (0 = all)")
+    ap.add_argument("--kf-every", type=int, default=4)
+    return ap
 
 
 def with_post_iters(cfg: SlamConfig, iters: int) -> SlamConfig:

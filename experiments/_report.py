@@ -3,6 +3,7 @@
 lines = markdown_table(rows, COLUMNS)           # COLUMNS: (header, key, format) triples
 print(markdown_text(title, lines))              # what the .md file holds
 write_results(out, "bench_x", title, lines, record)  # -> out/bench_x.md, out/bench_x.json
+publish(out, "bench_x", title, rows, COLUMNS, record)  # the three lines above
 save_figure(fig, out / "bench_x.png")
 print(table_row(row, COLUMNS))                  # one row of a table printed as it grows
 """
@@ -54,6 +55,20 @@ def write_results(
     md.write_text(markdown_text(title, lines) + "\n")
     js.write_text(json.dumps(record, indent=2) + "\n")
     return md, js
+
+
+def publish(
+    out: str | Path,
+    stem: str,
+    title: str,
+    rows: Sequence[dict],
+    columns: Sequence[Column],
+    record: Any,
+) -> None:
+    """Print the report of `rows` and write it to `out/stem.md` with `record` in `out/stem.json`."""
+    lines = markdown_table(rows, columns)
+    print(markdown_text(title, lines))
+    write_results(out, stem, title, lines, record)
 
 
 def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:

@@ -12,7 +12,6 @@ plot of both.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -23,11 +22,12 @@ import jax
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _mapping_ablation import (  # noqa: E402
     BEFORE_AFTER,
+    ablation_parser,
     before_after_bars,
     synthetic_frames,
     with_post_iters,
 )
-from _report import markdown_table, markdown_text, write_results  # noqa: E402
+from _report import publish  # noqa: E402
 
 from igslam_jax.config import load_config, stack_hypers  # noqa: E402
 from igslam_jax.mapping.sequence import (  # noqa: E402
@@ -51,11 +51,7 @@ COLUMNS = [
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default=None)
-    ap.add_argument("--set", action="append", default=[], help="config override key=value")
-    ap.add_argument("--frames", type=int, default=0, help="use the first N frames (0 = all)")
-    ap.add_argument("--kf-every", type=int, default=4)
+    ap = ablation_parser(__doc__)
     ap.add_argument("--post-iters", type=int, default=-1, help="-1 = mapping.post_process_iters")
     ap.add_argument("--schedules", default=",".join(SCHEDULES))
     ap.add_argument("--out", default="experiments/results")
@@ -112,9 +108,7 @@ def main() -> None:
 
 def report(out: Path, title: str, rows: list[dict], wall: float) -> None:
     """Print and write the table, the JSON record and the bar plot."""
-    lines = markdown_table(rows, COLUMNS)
-    print(markdown_text(title, lines))
-    write_results(out, "ablate_decay", title, lines, {"rows": rows, "wall_s": wall})
+    publish(out, "ablate_decay", title, rows, COLUMNS, {"rows": rows, "wall_s": wall})
     labels = [r["schedule"].replace("_to_", "\n→ ") for r in rows]
     before_after_bars(rows, labels, out / "ablate_decay.png")
 

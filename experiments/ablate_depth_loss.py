@@ -17,7 +17,6 @@ L1 on every-5th non-keyframe frames, before and after post-processing, and a bar
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -28,11 +27,12 @@ import jax
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _mapping_ablation import (  # noqa: E402
     BEFORE_AFTER,
+    ablation_parser,
     before_after_bars,
     load_keyframes,
     with_post_iters,
 )
-from _report import markdown_table, markdown_text, write_results  # noqa: E402
+from _report import publish  # noqa: E402
 
 from igslam_jax.config import load_config  # noqa: E402
 from igslam_jax.mapping.sequence import evaluate_map, map_sequence  # noqa: E402
@@ -46,11 +46,7 @@ COLUMNS = [
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default=None)
-    ap.add_argument("--set", action="append", default=[], help="config override key=value")
-    ap.add_argument("--frames", type=int, default=0, help="use the first N frames (0 = all)")
-    ap.add_argument("--kf-every", type=int, default=4)
+    ap = ablation_parser(__doc__)
     ap.add_argument("--post-iters", type=int, default=-1, help="-1 = mapping.post_process_iters")
     ap.add_argument("--depth-noise", type=float, default=0.02, help="S in std = S z^2 (1/m)")
     ap.add_argument("--out", default="experiments/results")
@@ -91,9 +87,7 @@ def main() -> None:
 
 def report(out: Path, title: str, rows: list[dict]) -> None:
     """Print and write the table, the JSON record and the bar plot."""
-    lines = markdown_table(rows, COLUMNS)
-    print(markdown_text(title, lines))
-    write_results(out, "ablate_depth_loss", title, lines, rows)
+    publish(out, "ablate_depth_loss", title, rows, COLUMNS, rows)
     labels = [r["variant"].split(" ")[0] for r in rows]
     before_after_bars(rows, labels, out / "ablate_depth_loss.png")
 

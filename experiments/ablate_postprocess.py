@@ -12,7 +12,6 @@ and a plot of PSNR and depth L1 against beta.
 
 from __future__ import annotations
 
-import argparse
 import functools
 import sys
 import time
@@ -26,8 +25,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _mapping_ablation import load_keyframes  # noqa: E402
-from _report import markdown_table, markdown_text, save_figure, write_results  # noqa: E402
+from _mapping_ablation import ablation_parser, load_keyframes  # noqa: E402
+from _report import publish, save_figure  # noqa: E402
 
 from igslam_jax.config import load_config  # noqa: E402
 from igslam_jax.mapping.postprocess import postprocess  # noqa: E402
@@ -42,11 +41,7 @@ COLUMNS = [
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default=None)
-    ap.add_argument("--set", action="append", default=[], help="config override key=value")
-    ap.add_argument("--frames", type=int, default=0, help="use the first N frames (0 = all)")
-    ap.add_argument("--kf-every", type=int, default=4)
+    ap = ablation_parser(__doc__)
     ap.add_argument("--betas", default="0,500,1000,2000")
     ap.add_argument("--depth-noise", type=float, default=0.0)
     ap.add_argument("--out", default="experiments/results")
@@ -86,9 +81,7 @@ def main() -> None:
 
 def report(out: Path, title: str, rows: list[dict]) -> None:
     """Print and write the table, the JSON record and the plot against beta."""
-    lines = markdown_table(rows, COLUMNS)
-    print(markdown_text(title, lines))
-    write_results(out, "ablate_postprocess", title, lines, rows)
+    publish(out, "ablate_postprocess", title, rows, COLUMNS, rows)
     fig, ax = plt.subplots(figsize=(5, 3.5))
     b = [r["beta"] for r in rows]
     ax.plot(b, [r["psnr"] for r in rows], "o-", color="tab:blue")

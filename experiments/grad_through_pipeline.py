@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as onp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import markdown_table, markdown_text, write_results  # noqa: E402
+from _report import publish  # noqa: E402
 
 B1, B2, EPS = 0.9, 0.999, 1e-15
 COLUMNS = [
@@ -275,14 +275,12 @@ def main() -> None:
         f"Gradients of a final rendering loss ({'float64' if args.x64 else 'float32'}), "
         "autodiff vs central finite differences"
     )
-    lines = markdown_table(rows, COLUMNS)
-    print(markdown_text(title, lines))
     record = {
         "decay": [g.tolist(), fd.tolist()],
         "ba": [ad.tolist(), fdb.tolist()],
         "ba_grad_norm": gnorm,
     }
-    write_results(args.out, "grad_through_pipeline", title, lines, record)
+    publish(args.out, "grad_through_pipeline", title, rows, COLUMNS, record)
 
 
 if __name__ == "__main__":

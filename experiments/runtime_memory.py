@@ -25,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import markdown_table, markdown_text, save_figure, write_results  # noqa: E402
+from _report import publish, save_figure  # noqa: E402
 
 from igslam_jax import slam  # noqa: E402
 from igslam_jax.config import load_config  # noqa: E402
@@ -123,9 +123,8 @@ def report(out: Path, title: str, row: dict, steady: onp.ndarray, kind: onp.ndar
     Args:
         steady: (n - 1,) seconds of frames 1.. ; kind: (n - 1,) their `KINDS` entries.
     """
-    lines = markdown_table([{"quantity": k, "value": v} for k, v in row.items()], COLUMNS)
-    print(markdown_text(title, lines))
-    write_results(out, "runtime_memory", title, lines, row)
+    table = [{"quantity": k, "value": v} for k, v in row.items()]
+    publish(out, "runtime_memory", title, table, COLUMNS, row)
     fig, ax = plt.subplots(figsize=(7, 3.5))
     idx = onp.arange(1, len(steady) + 1)
     for k, marker in zip(KINDS, ".osx", strict=True):
