@@ -27,7 +27,7 @@ from igslam_jax.kernels.rasterize.forward import (
     N_FEATS,
     load_record,
     record_alpha,
-    tile_pixels,
+    tile_range,
     zero_fill,
 )
 from jax import lax
@@ -54,13 +54,10 @@ def _kernel(
     width: int,
     height: int,
 ):
-    t = pl.program_id(0)
-    n_tiles = pl.num_programs(0)
     e_pad = grad_ref.shape[1]
-    begin, end = start_ref[t], start_ref[t + 1]
-    own_end = jnp.where(t == n_tiles - 1, e_pad, end)  # last tile owns the padding
-    px, py, _ = tile_pixels(t, gx, tile, width, height)
-    lanes = jnp.arange(CHUNK, dtype=jnp.int32)
+    begin, end, own_end, px, py, _, lanes = tile_range(
+        start_ref, e_pad, gx=gx, tile=tile, width=width, height=height
+    )
     n_p = tile * tile
 
     last = last_ref[0, :]

@@ -19,6 +19,7 @@ depth (the reference's candidate features).
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -46,6 +47,29 @@ def tile_pixels(t, gx: int, tile: int, width: int, height: int):
     x = (t % gx) * tile + p % tile
     y = (t // gx) * tile + p // tile
     return x.astype(jnp.float32) + 0.5, y.astype(jnp.float32) + 0.5, (x < width) & (y < height)
+
+
+class TileRange(NamedTuple):
+    """What the program of one tile owns (`tile_range`)."""
+
+    begin: jax.Array  # () int32 first pair slot of the tile's range
+    end: jax.Array  # () int32 one past the range's last slot
+    own_end: jax.Array  # () int32 end of the slots it writes: `end`, E_PAD for the last tile
+    px: jax.Array  # (P,) float32 pixel centres x
+    py: jax.Array  # (P,) float32 pixel centres y
+    inside: jax.Array  # (P,) bool pixel in the image
+    lanes: jax.Array  # (CHUNK,) int32 0 .. CHUNK - 1
+
+
+def tile_range(start_ref, e_pad: int, *, gx: int, tile: int, width: int, height: int) -> TileRange:
+    """The prologue of both kernels: this program's tile, its CSR pair range [start[t],
+    start[t + 1]) of a (n_tiles + 1,) int32 ref, and its pixels."""
+    t = pl.program_id(0)
+    n_tiles = pl.num_programs(0)
+    begin, end = start_ref[t], start_ref[t + 1]
+    own_end = jnp.where(t == n_tiles - 1, e_pad, end)  # last tile owns the padding
+    px, py, inside = tile_pixels(t, gx, tile, width, height)
+    return TileRange(begin, end, own_end, px, py, inside, jnp.arange(CHUNK, dtype=jnp.int32))
 
 
 def load_record(rec_ref, k):
@@ -113,13 +137,10 @@ def _kernel(
     width: int,
     height: int,
 ):
-    t = pl.program_id(0)
-    n_tiles = pl.num_programs(0)
     e_pad = count_ref.shape[0]
-    begin, end = start_ref[t], start_ref[t + 1]
-    own_end = jnp.where(t == n_tiles - 1, e_pad, end)  # last tile owns the padding
-    px, py, inside = tile_pixels(t, gx, tile, width, height)
-    lanes = jnp.arange(CHUNK, dtype=jnp.int32)
+    begin, end, own_end, px, py, inside, lanes = tile_range(
+        start_ref, e_pad, gx=gx, tile=tile, width=width, height=height
+    )
     n_p = tile * tile
 
     def record(j, carry):
