@@ -37,10 +37,8 @@ import jax.numpy as jnp
 from jax import lax
 
 from igslam_jax.config import Hyper, MappingConfig
-from igslam_jax.errors import UserError
 from igslam_jax.mapping import gaussians as gs
 from igslam_jax.mapping.init import (
-    INIT_SCALES,
     gaussians_from_depth,
     level_number,
     sampling_factor,
@@ -56,7 +54,7 @@ from igslam_jax.mapping.optimizer import (
     with_params,
 )
 from igslam_jax.mapping.pyramid import level_size, resize_bilinear
-from igslam_jax.mapping.render import BACKENDS, render
+from igslam_jax.mapping.render import render
 from igslam_jax.mapping.schedule import group_lrs
 
 RESET_OPACITY = 0.4
@@ -101,28 +99,9 @@ class MapperState:
 INSERT_MASKS = ("all", "uncovered")
 
 
-def check_config(cfg: MappingConfig) -> None:
-    """UserError naming the key of an inconsistent mapping option."""
-    if cfg.thetas and len(cfg.thetas) != len(cfg.pyramid_scales):
-        raise UserError(
-            f"config key 'mapping.thetas': {len(cfg.thetas)} values for "
-            f"{len(cfg.pyramid_scales)} pyramid scales"
-        )
-    if any(not t >= 1.0 for t in cfg.thetas):
-        raise UserError(f"config key 'mapping.thetas': values must be >= 1, got {cfg.thetas}")
-    if cfg.init_scale not in INIT_SCALES:
-        raise UserError(f"config key 'mapping.init_scale': expected one of {INIT_SCALES}")
-    if cfg.insert_mask not in INSERT_MASKS:
-        raise UserError(f"config key 'mapping.insert_mask': expected one of {INSERT_MASKS}")
-    if not 0.0 < cfg.init_opacity < 1.0:
-        raise UserError("config key 'mapping.init_opacity': must be in (0, 1)")
-    if cfg.backend not in BACKENDS:
-        raise UserError(f"config key 'mapping.backend': expected one of {BACKENDS}")
-
-
 def init_mapper(cfg: MappingConfig, kf_max: int, key: jax.Array) -> MapperState:
-    """An empty map with capacity `cfg.g_max` for `kf_max` keyframe slots (checks `cfg`)."""
-    check_config(cfg)
+    """An empty map with capacity `cfg.g_max` for `kf_max` keyframe slots (`cfg` was checked by
+    `config.validate` when it was loaded)."""
     g = gs.empty_gaussians(cfg.g_max)
 
     def zero():

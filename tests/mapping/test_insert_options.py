@@ -8,13 +8,11 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from igslam_jax.config import MappingConfig
-from igslam_jax.errors import UserError
 from igslam_jax.mapping import gaussians as gs
 from igslam_jax.mapping.init import gaussians_from_depth
-from igslam_jax.mapping.mapper import check_config, level_theta, uncovered
+from igslam_jax.mapping.mapper import level_theta, uncovered
 
 H, W = 24, 32
 K = np.array([30.0, 31.0, 15.5, 11.5], np.float32)
@@ -93,19 +91,3 @@ def test_uncovered_mask_marks_what_the_map_misses():
     # the depth test: the same map seen against a target 1 m further away misses everywhere
     far = dataclasses.replace(cfg, uncovered_depth=0.1)
     assert np.asarray(uncovered(g, view, K, depth + 1.0, far, H, W)).all()
-
-
-@pytest.mark.parametrize(
-    "change, key",
-    [
-        (dict(thetas=(2.0,)), "mapping.thetas"),
-        (dict(thetas=(2.0, 0.5, 1.0)), "mapping.thetas"),
-        (dict(init_scale="knn3"), "mapping.init_scale"),
-        (dict(insert_mask="some"), "mapping.insert_mask"),
-        (dict(init_opacity=1.0), "mapping.init_opacity"),
-        (dict(backend="cuda"), "mapping.backend"),
-    ],
-)
-def test_bad_options_name_the_key(change, key):
-    with pytest.raises(UserError, match=key):
-        check_config(dataclasses.replace(MappingConfig(), **change))
