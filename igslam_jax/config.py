@@ -439,6 +439,7 @@ def validate(cfg: SlamConfig) -> None:
     H_out / W_out = 0 (chosen from the frames) passes.
     """
     # imported here: these modules import this one
+    from igslam_jax.data.registry import READERS
     from igslam_jax.eval.ate import EVAL_ALIGN, check_alignment
     from igslam_jax.mapping.init import INIT_SCALES
     from igslam_jax.mapping.mapper import INSERT_MASKS
@@ -485,6 +486,47 @@ def validate(cfg: SlamConfig) -> None:
     if cfg.eval.every < 1:
         raise UserError(f"config key 'eval.every': must be >= 1, got {cfg.eval.every}")
     check_alignment(cfg.eval.align, EVAL_ALIGN)
+    data = cfg.data
+    if data.dataset not in READERS:
+        raise UserError(
+            f"config key 'data.dataset': unknown dataset {data.dataset!r} "
+            f"(one of {', '.join(READERS)})"
+        )
+    if data.stride < 1:
+        raise UserError(f"config key 'data.stride': must be >= 1, got {data.stride}")
+    if data.start_idx < 0 or data.max_frames < 0:
+        raise UserError("config keys 'data.start_idx' and 'data.max_frames' must be >= 0")
+    _validate_synthetic(data.synthetic)
+
+
+_NONNEGATIVE_SYNTHETIC = ("gain_step", "blur_exposure", "read_noise", "shot_noise", "vignette")
+
+
+def _validate_synthetic(syn: SyntheticConfig) -> None:
+    """The `data.synthetic` part of `validate`."""
+    if syn.num_frames < 1:
+        raise UserError(
+            f"config key 'data.synthetic.num_frames': must be >= 1, got {syn.num_frames}"
+        )
+    if not syn.fps > 0:
+        raise UserError(f"config key 'data.synthetic.fps': must be > 0, got {syn.fps}")
+    if not syn.speed > 0:
+        raise UserError(f"config key 'data.synthetic.speed': must be > 0, got {syn.speed}")
+    if syn.trajectory_start < 0:
+        raise UserError(
+            f"config key 'data.synthetic.trajectory_start': must be >= 0, "
+            f"got {syn.trajectory_start}"
+        )
+    for key in _NONNEGATIVE_SYNTHETIC:
+        if not getattr(syn, key) >= 0:
+            raise UserError(f"config key 'data.synthetic.{key}': must be >= 0")
+    if not 0 <= syn.vignette <= 1 or not 0 <= syn.lowtex <= 1:
+        raise UserError("config keys 'data.synthetic.vignette' and 'lowtex' must be in [0, 1]")
+    if syn.blur_samples < 1 or syn.blur_samples % 2 == 0:
+        raise UserError(
+            f"config key 'data.synthetic.blur_samples': must be odd and >= 1, "
+            f"got {syn.blur_samples}"
+        )
 
 
 def config_to_dict(cfg: Any) -> dict:

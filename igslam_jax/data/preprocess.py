@@ -209,10 +209,6 @@ def select_indices(n: int, data: DataConfig, what: str) -> onp.ndarray:
     Returns:
         (M,) int64 positions, M >= 1.
     """
-    if data.stride < 1:
-        raise UserError(f"config key 'data.stride': must be >= 1, got {data.stride}")
-    if data.start_idx < 0 or data.max_frames < 0:
-        raise UserError("config keys 'data.start_idx' and 'data.max_frames' must be >= 0")
     if n == 0:
         raise UserError(f"{what}: no frames found")
     if data.start_idx >= n:

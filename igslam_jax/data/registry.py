@@ -26,14 +26,10 @@ def open_dataset(cfg: SlamConfig) -> Dataset:
     """Open the dataset `cfg.data.dataset` at `cfg.data.path` (images load lazily).
 
     Raises:
-        UserError: unknown dataset name (naming `data.dataset`), empty `data.path` for a
-            reader that needs one, or any input error of the reader (naming the file).
+        UserError: empty `data.path` for a reader that needs one, or any input error of the
+            reader (naming the file).
     """
-    name = cfg.data.dataset
-    if name not in READERS:
-        raise UserError(
-            f"config key 'data.dataset': unknown dataset {name!r} (one of {', '.join(READERS)})"
-        )
+    name = cfg.data.dataset  # a known reader: `config.validate` checked it
     if name != "synthetic" and not cfg.data.path:
         raise UserError(f"config key 'data.path': empty; give the {name} dataset path (--data)")
     module, cls = READERS[name]

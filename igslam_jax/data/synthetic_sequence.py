@@ -23,32 +23,8 @@ import numpy as onp
 from igslam_jax.data.nuisance import Nuisances, blur_offsets, gain_schedule
 from igslam_jax.data.synthetic_scene import SyntheticScene, scene_from_seed
 from igslam_jax.data.trajectory_path import load_camera_trajectory, place_window
-from igslam_jax.errors import UserError
 
 FAR_WALL = 3  # room face +y: the wall across the room from the rig (and placed trajectories)
-_NONNEGATIVE = ("gain_step", "blur_exposure", "read_noise", "shot_noise", "vignette")
-
-
-def check_synthetic_config(syn) -> None:
-    """UserError naming the first bad `data.synthetic` key."""
-    if syn.num_frames < 1:
-        raise UserError(
-            f"config key 'data.synthetic.num_frames': must be >= 1, got {syn.num_frames}"
-        )
-    if not syn.fps > 0:
-        raise UserError(f"config key 'data.synthetic.fps': must be > 0, got {syn.fps}")
-    if not syn.speed > 0:
-        raise UserError(f"config key 'data.synthetic.speed': must be > 0, got {syn.speed}")
-    for key in _NONNEGATIVE:
-        if not getattr(syn, key) >= 0:
-            raise UserError(f"config key 'data.synthetic.{key}': must be >= 0")
-    if not 0 <= syn.vignette <= 1 or not 0 <= syn.lowtex <= 1:
-        raise UserError("config keys 'data.synthetic.vignette' and 'lowtex' must be in [0, 1]")
-    if syn.blur_samples < 1 or syn.blur_samples % 2 == 0:
-        raise UserError(
-            f"config key 'data.synthetic.blur_samples': must be odd and >= 1, "
-            f"got {syn.blur_samples}"
-        )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -70,7 +46,6 @@ class SyntheticSequence:
     @classmethod
     def from_config(cls, syn) -> SyntheticSequence:
         """From `data.synthetic` (a `SyntheticConfig`)."""
-        check_synthetic_config(syn)
         scene = scene_from_seed(syn.seed)
         n = syn.num_frames
         if syn.trajectory:

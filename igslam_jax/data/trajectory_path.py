@@ -226,14 +226,10 @@ def place_window(
     """Place `num_frames` frames from path time `start` (s) at `speed` in the scene's room.
 
     Raises:
-        UserError: a bad start/speed, a window past the end of the file, or a window whose
+        UserError: a window past the end of the file, or a window whose
             camera leaves the room or comes too close to the furniture (suggesting a start).
     """
     where = traj.path
-    if not speed > 0:
-        raise UserError(f"config key 'data.synthetic.speed': must be > 0, got {speed}")
-    if start < 0:
-        raise UserError(f"config key 'data.synthetic.trajectory_start': must be >= 0, got {start}")
     end = start + (num_frames - 1) * speed / traj.rate
     w = _place(traj, scene, start, num_frames, speed)
     if w is None:

@@ -9,7 +9,7 @@ import numpy as onp
 import pytest
 from fixtures import bilinear_downscale, random_rgb
 
-from igslam_jax.config import CameraConfig, DataConfig
+from igslam_jax.config import CameraConfig, DataConfig, load_config
 from igslam_jax.data.preprocess import (
     nearest,
     prepare_depth,
@@ -110,7 +110,7 @@ def test_select_indices_errors():
     with pytest.raises(UserError, match="data.start_idx.*300.*only 10"):
         select_indices(10, DataConfig(start_idx=300), "seq")
     with pytest.raises(UserError, match="data.stride"):
-        select_indices(10, DataConfig(stride=0), "seq")
+        load_config(None, ["data.stride=0"])  # a config error: refused when it is loaded
     with pytest.raises(UserError, match="seq: no frames"):
         select_indices(0, DataConfig(), "seq")
 
