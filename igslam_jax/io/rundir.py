@@ -1,7 +1,8 @@
 """Run directories: creation rules, atomic writes, the resolved config and `metrics.json`.
 
 Every command that evaluates writes `metrics.json` with every key of `METRIC_KEYS` (null where a
-key does not apply, so scripts can read any run the same way), plus anything else useful. Files are written atomically (temporary file in the
+key does not apply, so scripts can read any run the same way; `evaluation.metrics_json` builds
+the record), plus anything else useful. Files are written atomically (temporary file in the
 same folder, then `os.replace`), so a killed run never leaves a half-written output.
 """
 
@@ -86,14 +87,11 @@ def peak_rss_mb() -> float:
     return rss / (1024.0 * 1024.0) if sys.platform == "darwin" else rss / 1024.0
 
 
-def write_metrics(out: str | Path, metrics: dict[str, Any]) -> dict[str, Any]:
-    """Write `out/metrics.json` with every `METRIC_KEYS` key present (None where absent); returns it."""
-    full: dict[str, Any] = {k: None for k in METRIC_KEYS}
-    full["peak_rss_mb"] = round(peak_rss_mb(), 1)
-    full["overflow"] = {}
-    full.update(metrics)
-    write_json_atomic(Path(out) / "metrics.json", full)
-    return full
+def write_metrics(out: str | Path, record: dict[str, Any]) -> dict[str, Any]:
+    """Write a `evaluation.metrics_json` record to `out/metrics.json` (non-finite floats as
+    null); returns the record."""
+    write_json_atomic(Path(out) / "metrics.json", record)
+    return record
 
 
 def write_config(out: str | Path, cfg) -> None:

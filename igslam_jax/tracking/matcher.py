@@ -29,6 +29,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from igslam_jax.geometry.camera import pixel_grid
 from igslam_jax.tracking.corr import corr_lookup, corr_pyramid
 from igslam_jax.tracking.matcher_features import (
     GRID,
@@ -149,8 +150,7 @@ def texture_weight(feat: MatcherFeatures, radius: int = 5) -> jax.Array:
     gray = feat.gray[0]
     hgt, wid = gray.shape
     h, w = hgt // GRID, wid // GRID
-    gy, gx = jnp.meshgrid(jnp.arange(h), jnp.arange(w), indexing="ij")
-    src = GRID * jnp.stack([gx, gy], -1).reshape(-1, 2).astype(gray.dtype)
+    src = GRID * pixel_grid(h, w, gray.dtype).reshape(-1, 2)
     *_, hess = _template(gray, src, radius)
     conf = _texture_confidence(hess, hgt, wid).reshape(h, w, 1)
     return jnp.repeat(conf, 2, -1)
@@ -253,8 +253,7 @@ def matcher_update(
     lim = 2.0 * max(h, w)
     start = jnp.clip(safe, -lim, 2 * lim)
 
-    gy, gx = jnp.meshgrid(jnp.arange(h), jnp.arange(w), indexing="ij")
-    src = GRID * jnp.stack([gx, gy], -1).reshape(-1, 2).astype(coords1.dtype)  # (n, 2) full-res
+    src = GRID * pixel_grid(h, w, coords1.dtype).reshape(-1, 2)  # (n, 2) full-res
     src = jnp.broadcast_to(src, (e, *src.shape))
     track = jax.vmap(lambda gi, gj, s, d: _lk(gi, gj, s, d, radius, iters))
     dst, hess, ncc = track(feat_i.gray, feat_j.gray, src, GRID * start.reshape(e, -1, 2))

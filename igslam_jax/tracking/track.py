@@ -15,8 +15,8 @@ Bad input never crashes and never leaves NaN in the state:
   under `LOST_MATCHED` of what their in-view pixels could match, is rolled back
   (`tracking_lost`) and tracking continues from the previous keyframes.
 
-`final_global_ba(state, ...)` runs the final global BA; `track_sequence` then fills non-keyframe poses
-(`filler.fill_trajectory`) and returns every frame's camera→world pose.
+`final_global_ba(state, ...)` runs the final global BA; `track_sequence` then fills the
+non-keyframe poses (`filler.fill_trajectory`) and returns every frame's camera→world pose.
 """
 
 from __future__ import annotations

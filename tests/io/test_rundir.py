@@ -11,7 +11,7 @@ import skimage.io
 from igslam_jax.config import load_config
 from igslam_jax.errors import UserError
 from igslam_jax.io.plots import plot_per_frame, plot_trajectory
-from igslam_jax.io.rundir import METRIC_KEYS, prepare_run_dir, write_config, write_metrics
+from igslam_jax.io.rundir import prepare_run_dir, write_config, write_metrics
 
 
 def test_existing_output_dir_is_refused_without_resume(tmp_path):
@@ -25,14 +25,11 @@ def test_existing_output_dir_is_refused_without_resume(tmp_path):
         prepare_run_dir(tmp_path / "missing", resume=True)
 
 
-def test_metrics_have_every_design_key(tmp_path):
-    m = write_metrics(tmp_path, {"psnr": onp.float32(31.5), "fps": float("nan"), "extra": 3})
+def test_metrics_written_atomically_with_nonfinite_as_null(tmp_path):
+    record = {"psnr": onp.float32(31.5), "fps": float("nan"), "extra": 3}
+    assert write_metrics(tmp_path, record) is record
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
-    assert set(METRIC_KEYS) <= set(on_disk)
-    assert (
-        on_disk["psnr"] == pytest.approx(31.5) and on_disk["fps"] is None and on_disk["extra"] == 3
-    )
-    assert on_disk["peak_rss_mb"] > 10 and m["overflow"] == {}
+    assert on_disk == {"psnr": pytest.approx(31.5), "fps": None, "extra": 3}
     assert not list(tmp_path.glob(".*tmp*"))  # no temporary files left behind
 
 
