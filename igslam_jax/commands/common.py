@@ -105,7 +105,8 @@ def never_initialized(cfg: SlamConfig, keyframes: int) -> str:
     return (
         f"warning: tracking never initialised: {keyframes} keyframe(s), "
         f"{cfg.tracking.warmup} needed (tracking.warmup). A frame becomes a keyframe when its "
-        f"mean flow (pixels at 1/8 resolution) exceeds hyper.motion_thresh = "
-        f"{cfg.hyper.motion_thresh:g}; for slow motion or small images lower it, e.g. "
-        "--set hyper.motion_thresh=0.1"
+        "mean flow exceeds hyper.motion_thresh = "
+        f"{cfg.hyper.motion_thresh:g} (pixels of the 1/8 grid of a 512x384 image, at any "
+        "working size); the clip may be too short or its camera too slow for that: use a "
+        "longer clip, or lower it, e.g. --set hyper.motion_thresh=1.0"
     )

@@ -6,8 +6,9 @@ and `matcher_damping` gives the damping η. No learned parameters.
 
 Default: pyramidal Lucas–Kanade. Translational inverse-compositional LK of a Gaussian-weighted
 (2r+1)² window around each grid pixel (8u, 8v) of i, zero-mean (robust to brightness offsets),
-coarse to fine over the 4-level grayscale pyramid (level 3 = 1/8 resolution, so a start several
-grid pixels off still converges), starting from `coords1`.
+coarse to fine over the grayscale pyramid (`matcher_features.pyramid_levels`: down to about
+12 px on the short side, so a start several grid pixels off still converges), starting from
+`coords1`.
 
 Option `search=True` (features with `search_levels > 0`): also a coarse-to-fine correlation
 search on DROID-shaped correlation volumes (`corr.corr_pyramid` / `corr_lookup`) of normalised

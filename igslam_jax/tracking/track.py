@@ -92,8 +92,8 @@ def _new_kf_matched(state: TrackerState, matchable: jax.Array) -> jax.Array:
     """Matched share of the newest keyframe's edges after its frontend step.
 
     Over the edges out of the newest keyframe: the sum of their weights over the sum of what
-    an exact match could get where the current pose and depth put the pixel inside the target
-    frame (`matchable` times the in-view mask). A wrong pose or depth makes the matcher fail
+    an exact match could get, both over the pixels that the current pose and depth put inside
+    the target frame (so the share is at most 1). A wrong pose or depth makes the matcher fail
     on pixels that should match, so the share drops; a small overlap alone does not.
 
     Args:
@@ -109,8 +109,9 @@ def _new_kf_matched(state: TrackerState, matchable: jax.Array) -> jax.Array:
         (coords[..., 0] >= 0) & (coords[..., 0] <= w - 1) & (coords[..., 1] >= 0)
         & (coords[..., 1] <= h - 1)
     )  # fmt: skip
-    got = jnp.sum(jnp.where(out[:, None, None], e.weight[..., 0], 0.0))
-    could = jnp.sum(jnp.where(out[:, None, None] & inside, matchable[None, ..., 0], 0.0))
+    used = out[:, None, None] & inside  # the matcher may also weight a pixel just outside
+    got = jnp.sum(jnp.where(used, e.weight[..., 0], 0.0))
+    could = jnp.sum(jnp.where(used, matchable[None, ..., 0], 0.0))
     return got / jnp.maximum(could, 1e-9)
 
 
