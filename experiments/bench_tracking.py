@@ -48,6 +48,9 @@ SOURCES = {  # name -> (evo file, nominal window start in s: past the take-off /
     "fr2_desk": ("fr2_desk_groundtruth.txt", 5.0),
     "V1_02": ("V102_groundtruth.csv", 5.0),
 }
+# The room's floor extents x this (data.synthetic.room_scale): the EuRoC drone flies at ~1 m/s
+# through a Vicon hall, and a window of 300 frames needs a room of about 10 x 7 m.
+ROOM_SCALE = {"fr1_xyz": 1.0, "fr2_desk": 1.0, "V1_02": 2.5}
 CONFIGS = {"tum": "configs/tum.yaml", "replica": "configs/replica.yaml"}
 TUM_640 = {"W": 640, "H": 480, "fx": 517.3, "fy": 516.5, "cx": 318.6, "cy": 255.3}
 # 320x240: TUM's camera halved; working size 256x192 (tum.yaml's 640x480 -> 512x384 ratio)
@@ -101,7 +104,7 @@ def full_set(frames: int | None) -> list[Sequence]:
     def n(default: int) -> int:
         return frames or default
 
-    length = {"fr1_xyz": (300, 150, 150), "fr2_desk": (300, 150, 150), "V1_02": (100, 60, 30)}
+    length = {"fr1_xyz": (300, 150, 150), "fr2_desk": (300, 150, 150), "V1_02": (300, 150, 150)}
     out = []
     for src, per_speed in length.items():
         for speed, k in zip((1.0, 2.0, 4.0), per_speed, strict=True):
@@ -119,7 +122,7 @@ def quick_set(frames: int | None) -> list[Sequence]:
     return [
         Sequence("fr1_xyz", n),
         Sequence("fr2_desk", n, 2.0),
-        Sequence("V1_02", min(n, 100)),
+        Sequence("V1_02", n),
         Sequence("fr1_xyz", n, 2.0, nuisance="noise"),
     ]
 
@@ -128,7 +131,11 @@ def resolve_start(seq: Sequence, gt: Path) -> float | None:
     """First window start >= the source's nominal one that fits the room, or None."""
     traj = load_camera_trajectory(gt)
     return fitting_start(
-        traj, scene_from_seed(seed=seq.seed), seq.frames, seq.speed, earliest=SOURCES[seq.source][1]
+        traj,
+        scene_from_seed(seq.seed, ROOM_SCALE[seq.source]),
+        seq.frames,
+        seq.speed,
+        earliest=SOURCES[seq.source][1],
     )
 
 
@@ -162,7 +169,7 @@ def synthesize(seq: Sequence, gt: Path, start: float, folder: Path) -> tuple[Pat
     cmd = [*_igslam(), "synth", str(folder), "--format", seq.layout, "--config", CONFIGS["tum"]]
     cmd += ["--traj", str(gt), "--traj-start", f"{start!r}", "--frames", str(seq.frames)]
     cmd += ["--speed", f"{seq.speed!r}", "--seed", str(seq.seed), "--nuisance", seq.nuisance]
-    cmd += sets
+    cmd += [*sets, "--set", f"data.synthetic.room_scale={ROOM_SCALE[seq.source]!r}"]
     log = folder.parent / f"{folder.name}.synth.log"
     rc, wall = _run(cmd, log)
     if rc != 0:

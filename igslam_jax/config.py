@@ -81,6 +81,7 @@ class SyntheticConfig:
     """The built-in synthetic room (igslam_jax.data.synthetic)."""
 
     seed: int = 0  # scene layout, textures and camera path are deterministic from this
+    room_scale: float = 1.0  # the room's floor extents x this (room for long real trajectories)
     num_frames: int = 100
     fps: float = 30.0  # timestamps = index / fps (the scene's rig; a trajectory has its own)
     # A real camera path (igslam_jax.data.trajectory_path): TUM groundtruth.txt or EuRoC
@@ -510,8 +511,11 @@ def _validate_synthetic(syn: SyntheticConfig) -> None:
         )
     if not syn.fps > 0:
         raise UserError(f"config key 'data.synthetic.fps': must be > 0, got {syn.fps}")
-    if not syn.speed > 0:
-        raise UserError(f"config key 'data.synthetic.speed': must be > 0, got {syn.speed}")
+    for key in ("speed", "room_scale"):
+        if not getattr(syn, key) > 0:
+            raise UserError(
+                f"config key 'data.synthetic.{key}': must be > 0, got {getattr(syn, key)}"
+            )
     if syn.trajectory_start < 0:
         raise UserError(
             f"config key 'data.synthetic.trajectory_start': must be >= 0, "

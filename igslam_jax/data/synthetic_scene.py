@@ -542,9 +542,11 @@ class SyntheticScene:
     rig: CameraRig
 
     @classmethod
-    def from_seed(cls, seed: int) -> SyntheticScene:
+    def from_seed(cls, seed: int, room_scale: float = 1.0) -> SyntheticScene:
+        """The scene of `seed`; `room_scale` multiplies the floor extents X, Y (the rig, the
+        furniture layout and the textures follow; room_scale 1 is the seed's own room)."""
         rngs = _streams(seed)
-        size = _room_size(rngs["room"])
+        size = _room_size(rngs["room"]) * onp.array([room_scale, room_scale, 1.0])
         rig = _rig(rngs["path"], size)
         mats = _MaterialFactory(rngs["textures"])
         room_mats = mats.faces("wall", 4) + mats.faces("floor", 2)  # -x +x -y +y walls, floor, ceil
@@ -705,9 +707,9 @@ class SyntheticScene:
 
 
 @functools.lru_cache(maxsize=4)
-def scene_from_seed(seed: int) -> SyntheticScene:
+def scene_from_seed(seed: int, room_scale: float = 1.0) -> SyntheticScene:
     """Cached `SyntheticScene.from_seed` (scenes are immutable)."""
-    return SyntheticScene.from_seed(seed)
+    return SyntheticScene.from_seed(seed, room_scale)
 
 
 def camera_path(seed: int, num_frames: int, fps: float) -> tuple[onp.ndarray, onp.ndarray]:

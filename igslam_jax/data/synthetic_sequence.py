@@ -46,7 +46,7 @@ class SyntheticSequence:
     @classmethod
     def from_config(cls, syn) -> SyntheticSequence:
         """From `data.synthetic` (a `SyntheticConfig`)."""
-        scene = scene_from_seed(syn.seed)
+        scene = scene_from_seed(syn.seed, syn.room_scale)
         n = syn.num_frames
         if syn.trajectory:
             traj = load_camera_trajectory(syn.trajectory)
@@ -63,8 +63,9 @@ class SyntheticSequence:
         if nuis.lowtex > 0:
             scene = scene.with_face_contrast(FAR_WALL, 1.0 - nuis.lowtex)
         key = path_key
-        if nuis.any:
-            key = hashlib.sha1(repr((path_key, nuis)).encode()).hexdigest()[:16]
+        if nuis.any or syn.room_scale != 1.0:
+            parts = (path_key, nuis) if syn.room_scale == 1.0 else (path_key, nuis, syn.room_scale)
+            key = hashlib.sha1(repr(parts).encode()).hexdigest()[:16]
         return cls(
             scene=scene,
             rate=float(rate),

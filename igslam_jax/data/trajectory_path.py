@@ -11,7 +11,8 @@ times farther per frame at the same frame rate.
 The window is placed in the room by one rigid transform (metric scale kept): a rotation about
 the world z axis that turns the window's mean horizontal optical axis to the scene rig's viewing
 direction (across the room, at the furniture), and a translation that puts the window's mean
-camera centre at the rig's rest position. Both TUM's motion-capture frame and EuRoC's Vicon /
+camera centre at the rig's rest position, shifted by the least amount that keeps every camera
+inside the room (`inward_shift`: none for a window that fits there). Both TUM's motion-capture frame and EuRoC's Vicon /
 Leica frame are gravity-aligned with z up, like the room, so no tilt is applied. Every camera
 centre must keep `ROOM_MARGIN` from the walls, floor and ceiling and `FURNITURE_MARGIN` from
 every piece of furniture's bounding sphere; a window that does not fit is a `UserError`
@@ -199,7 +200,21 @@ def _place(traj, scene, start, num_frames, speed) -> PlacedWindow | None:
         return None
     raw = traj.poses(t)
     T = placement(raw, onp.asarray(scene.rig.base), rig_heading(scene.rig))
+    T[:3, 3] += inward_shift(scene, (T @ raw)[:, :3, 3])
     return PlacedWindow(traj, T, t, speed)
+
+
+def inward_shift(scene: SyntheticScene, centres: onp.ndarray) -> onp.ndarray:
+    """(3,) smallest translation that keeps camera centres (N, 3) `ROOM_MARGIN` inside the room.
+
+    Per axis: zero when the window already fits (so a window placed at the rig's rest position
+    stays there), else the least shift that brings it inside; a window wider than the room
+    along an axis is centred on that axis (and fails the clearance check).
+    """
+    room = scene.primitives[0]
+    lo = room.center - room.half + ROOM_MARGIN - centres.min(0)  # shift >= lo
+    hi = room.center + room.half - ROOM_MARGIN - centres.max(0)  # shift <= hi
+    return onp.where(lo <= hi, onp.clip(0.0, lo, hi), 0.5 * (lo + hi))
 
 
 def fitting_start(

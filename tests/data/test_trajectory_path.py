@@ -24,6 +24,9 @@ from igslam_jax.data.synthetic_scene import scene_from_seed
 from igslam_jax.data.synthetic_sequence import FAR_WALL, SyntheticSequence
 from igslam_jax.data.trajectory_path import (
     EUROC_T_BS_CAM0,
+    ROOM_MARGIN,
+    clearance,
+    inward_shift,
     load_camera_trajectory,
     place_window,
     rig_heading,
@@ -175,6 +178,40 @@ def test_window_outside_the_room_or_past_the_end_is_a_user_error(tmp_path):
         SyntheticDataset(cfg, cache_dir=None)
     with pytest.raises(UserError, match="trajectory file not found"):
         SyntheticDataset(_syn(f"data.synthetic.trajectory={tmp_path / 'no.txt'}"))
+
+
+def test_inward_shift_moves_a_window_just_inside_the_walls_and_no_more():
+    scene = scene_from_seed(0)
+    room = scene.primitives[0]
+    lo, hi = room.center - room.half, room.center + room.half
+    inside = onp.stack([room.center, room.center + [0.5, -0.4, 0.2]])
+    onp.testing.assert_array_equal(inward_shift(scene, inside), 0.0)  # fits: stays put
+    # 0.2 m through the near (-y) wall: pushed to exactly the margin, x and z untouched
+    through = inside.copy()
+    through[:, 1] += lo[1] - 0.2 - through[:, 1].min()
+    shift = inward_shift(scene, through)
+    assert shift[0] == 0.0 and shift[2] == 0.0
+    assert (through + shift)[:, 1].min() == pytest.approx(lo[1] + ROOM_MARGIN)
+    # wider than the room along x: centred on that axis
+    wide = onp.stack([[lo[0] - 1.0, 0.0, 1.2], [hi[0] + 3.0, 0.0, 1.2]])
+    moved = wide + inward_shift(scene, wide)
+    assert moved[:, 0].mean() == pytest.approx(room.center[0])
+
+
+def test_room_scale_scales_the_floor_and_frees_long_windows(tmp_path):
+    one, big = scene_from_seed(0), scene_from_seed(0, 2.5)
+    onp.testing.assert_allclose(big.size, one.size * [2.5, 2.5, 1.0])
+    long = _write_tum(tmp_path / "long.txt", duration=30.0, hz=50.0, reach=10.0)
+    args = (f"data.synthetic.trajectory={long}", "data.synthetic.num_frames=120")
+    args += ("data.synthetic.trajectory_start=0.5",)
+    with pytest.raises(UserError, match="does not fit the room"):
+        SyntheticDataset(_syn(*args), cache_dir=None)
+    seq = SyntheticSequence.from_config(_syn(*args, "data.synthetic.room_scale=2.5").data.synthetic)
+    assert clearance(seq.scene, seq.c2w[:, :3, 3]).min() >= 0.0
+    rig_key = lambda *o: SyntheticSequence.from_config(_syn(*o).data.synthetic).key  # noqa: E731
+    assert rig_key() == "" and rig_key("data.synthetic.room_scale=2.5") != ""  # frame cache key
+    with pytest.raises(UserError, match="data.synthetic.room_scale"):
+        _syn("data.synthetic.room_scale=0")
 
 
 def test_synth_traj_writes_a_tum_layout_read_back_with_the_poses(tmp_path, capsys):
