@@ -57,7 +57,8 @@ TEXTURE_DIAGONAL = 200.0  # ... at a working image of this diagonal (px); see `t
 NCC_FLOOR = 0.5  # zero-mean NCC at or below which the photometric confidence is 0
 FB_SCALE = 1.0  # forward–backward error (full-res px) of confidence 1/e
 ETA_MIN, ETA_MAX = 1e-3, 1e-2  # damping range (DROID's η = 0.01·softplus(·) is of this size)
-_EPS = 1e-9
+_EPS = 1e-12  # guards divisions by sums of squared intensities (grayscale in [0, 1])
+DET_REG = 1e-6  # LK normal matrix determinant floor, relative to its squared trace
 EDGE_CHUNK = 8  # edges matched together by `matcher_update_edges`; all-invalid chunks are skipped
 
 
@@ -132,10 +133,21 @@ def _center(a: jax.Array, wts: jax.Array) -> jax.Array:
     return a - jnp.sum(a * wts, -1, keepdims=True)
 
 
+def smallest_eigenvalue(hess) -> jax.Array:
+    """λ_min ≥ 0 of the 2×2 normal matrices (hxx, hxy, hyy), as det / λ_max.
+
+    The closed form (tr − √disc) / 2 cancels catastrophically for small gradients (a 640-px
+    image has λ ~ 1e-5), and a guard inside its square root biases it below zero; det / λ_max
+    has no cancellation and is exact to float32 rounding at any image size or contrast.
+    """
+    hxx, hxy, hyy = hess
+    lam_max = 0.5 * (hxx + hyy + jnp.sqrt((hxx - hyy) ** 2 + 4 * hxy**2 + _EPS**2))
+    return jnp.maximum(hxx * hyy - hxy**2, 0.0) / (lam_max + _EPS)
+
+
 def _texture_confidence(hess, height: int, width: int) -> jax.Array:
     """λ / (λ + scale) of the smallest eigenvalue λ of the normal matrices (hxx, hxy, hyy)."""
-    hxx, hxy, hyy = hess
-    lam = 0.5 * (hxx + hyy - jnp.sqrt((hxx - hyy) ** 2 + 4 * hxy**2 + _EPS))
+    lam = smallest_eigenvalue(hess)
     return lam / (lam + texture_scale(height, width))
 
 
@@ -172,7 +184,8 @@ def _lk_level(
     """
     p = 2 * radius + 1
     wts, tmpl, gx, gy, (hxx, hxy, hyy) = _template(img_i, src, radius)
-    det = hxx * hyy - hxy**2 + _EPS
+    # floor relative to the trace: contrast-invariant, only binds on edge-like windows
+    det = jnp.maximum(hxx * hyy - hxy**2, 0.0) + DET_REG * (hxx + hyy) ** 2 + _EPS**2
 
     def warped(d):
         return _center(sample_windows(img_j, d, radius).reshape(-1, p * p), wts)

@@ -18,6 +18,8 @@ from igslam_jax.tracking.matcher import (
     matcher_features,
     matcher_update,
     matcher_update_edges,
+    smallest_eigenvalue,
+    texture_weight,
 )
 from igslam_jax.tracking.matcher_features import sample_windows
 
@@ -190,6 +192,42 @@ def test_runs_at_512x384(frames):
     assert delta.shape == weight.shape == (1, 48, 64, 2)
     err = onp.linalg.norm(GRID * onp.asarray(delta[0]) - onp.array([-16.0, 0.0]), axis=-1)
     assert onp.median(err[:, 2:]) < 0.25
+
+
+def test_smallest_eigenvalue_matches_float64_at_every_gradient_scale():
+    rng = onp.random.default_rng(3)
+    a = rng.normal(size=(500, 2, 6))
+    m = a @ a.transpose(0, 2, 1)  # PSD, with near-singular ones among them
+    m[:100] = onp.einsum("ni,nj->nij", a[:100, :, 0], a[:100, :, 0])  # rank 1: λ_min = 0
+    want = onp.linalg.eigvalsh(m)[:, 0]
+    for scale in (1.0, 1e-3, 1e-5, 1e-7):  # λ ~ scale: 640-px gradients are ~1e-5
+        mm = (m * scale).astype(onp.float32)
+        got = onp.asarray(smallest_eigenvalue((mm[:, 0, 0], mm[:, 0, 1], mm[:, 1, 1])))
+        assert got.min() >= 0.0
+        lam_max = onp.linalg.eigvalsh(m)[:, 1] * scale
+        onp.testing.assert_allclose(got, want * scale, rtol=1e-3, atol=1e-5 * lam_max.max())
+
+
+def test_texture_and_flow_do_not_depend_on_image_contrast(frames):
+    """LK, its NCC and λ_min / λ_min-scale are contrast invariant: a 1/20 contrast image (the
+    gradients of a 20x finer image) gets the same flow and, with the scale ÷ 400, the same
+    texture weight. The old eps-guarded closed form gave negative weights here."""
+    img = jnp.asarray(frames[0].image)
+    grid = jnp.asarray(_grid(15, 20)[None]) + 0.3
+    outs = []
+    for c in (1.0, 0.05):
+        fi = matcher_features(0.5 + c * (img - 0.5))
+        fj = matcher_features(0.5 + c * (jnp.asarray(frames[1].image) - 0.5))
+        delta, weight = _update(_batch(fi), _batch(fj), grid, jnp.ones(1, bool))
+        outs.append((onp.asarray(delta), onp.asarray(weight), onp.asarray(texture_weight(fi))))
+    (d1, w1, t1), (d2, w2, t2) = outs
+    assert t2.min() >= 0.0 and w2.min() >= 0.0
+    onp.testing.assert_allclose(d2, d1, atol=0.02)  # grid px
+    # λ / (λ + s) with λ 400x smaller: equal to the full-contrast one at s / 400
+    lam1 = t1 / (1 - t1 + 1e-12)  # λ / s
+    lam2 = t2 / (1 - t2 + 1e-12)
+    ok = (t1 > 0.05) & (t1 < 0.95)
+    onp.testing.assert_allclose(lam2[ok] * 400, lam1[ok], rtol=0.02)
 
 
 def test_correlation_search_option(shifted):
