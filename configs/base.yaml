@@ -22,6 +22,11 @@ tracking:
   iters1: 4
   iters2: 2
   ba_iters: 2
+  # The warmup initialisation starts from identity poses and flat depth, and the matcher's
+  # revision is the whole correction at once (DROID's GRU revises gradually), so 2 GN iterations
+  # per update leave BA in a wrong basin: fr1_xyz 1x at 256x192 gave 2.05 cm / 25 % keyframe
+  # depth error with 2 (and 2.65 cm with 4), 0.10 cm / 1.7 % with 10. Only the warmup runs them.
+  init_ba_iters: 10
   backend_thresh: 25.0
   backend_radius: 1
   backend_nms: 5

@@ -134,6 +134,7 @@ class TrackingConfig:
     iters1: int = 4  # GRU steps per new keyframe
     iters2: int = 2  # extra steps when the keyframe is kept
     ba_iters: int = 2  # GN iterations per GRU step
+    init_ba_iters: int = 2  # GN iterations per step of the warmup initialisation
     backend_thresh: float = 25.0
     backend_radius: int = 1
     backend_nms: int = 5

@@ -47,13 +47,31 @@ EUROC_T_BS_CAM0 = onp.array(
         [0.0, 0.0, 0.0, 1.0],
     ]
 )
+# Real ground-truth windows shipped with the package, usable by name as
+# data.synthetic.trajectory (see the folder's README for their source and licence).
+BUILTIN_DIR = Path(__file__).resolve().parent / "paths"
 ROOM_MARGIN = 0.3  # minimum distance (m) of a camera centre to walls, floor and ceiling
 FURNITURE_MARGIN = 0.1  # minimum distance (m) to a piece of furniture's bounding sphere
 _SUGGEST_STEP = 0.5  # seconds between the window starts tried for a suggestion
 
 
+def builtin_paths() -> list[str]:
+    """Names of the trajectories shipped with the package (`BUILTIN_DIR`)."""
+    return sorted(p.stem for p in BUILTIN_DIR.glob("*.txt"))
+
+
+def resolve_trajectory(value: str | Path) -> Path:
+    """A trajectory file: a shipped one by name (e.g. "fr1_xyz"), else the path itself."""
+    text = str(value)
+    builtin = BUILTIN_DIR / f"{text}.txt"
+    if "/" not in text and "\\" not in text and builtin.is_file():
+        return builtin
+    return Path(value)
+
+
 def trajectory_kind(path: str | Path) -> str:
     """ "euroc" when the first data line is comma-separated, else "tum"."""
+    path = resolve_trajectory(path)
     try:
         with open(path) as f:
             for line in f:
@@ -61,7 +79,8 @@ def trajectory_kind(path: str | Path) -> str:
                 if s and not s.startswith("#"):
                     return "euroc" if "," in s else "tum"
     except FileNotFoundError:
-        raise UserError(f"{path}: trajectory file not found") from None
+        names = ", ".join(builtin_paths())
+        raise UserError(f"{path}: trajectory file not found (built-in paths: {names})") from None
     except (OSError, UnicodeDecodeError) as e:
         raise UserError(f"{path}: cannot read trajectory file ({e})") from None
     raise UserError(f"{path}: no poses in trajectory file")
@@ -104,6 +123,7 @@ def load_camera_trajectory(path: str | Path) -> CameraTrajectory:
 
     Repeated or decreasing timestamps (motion-capture duplicates) keep their first pose.
     """
+    path = resolve_trajectory(path)
     kind = trajectory_kind(path)
     if kind == "tum":
         t, c2w = read_tum_trajectory(path)

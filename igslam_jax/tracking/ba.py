@@ -376,6 +376,7 @@ def ba(
     max_degree: int = 8,
     motion_only: bool = False,
     backsub_quirk: bool = False,
+    active: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
     """Dense BA: `iters` Gauss-Newton iterations in a `lax.scan`, starting at `problem.poses`
     and `problem.disps` (edges, targets, weights and damping stay fixed).
@@ -387,31 +388,39 @@ def ba(
         max_degree: static edge blocks per source frame (overflow counted, see module doc).
         motion_only: static; optimise poses only.
         backsub_quirk: static; reproduce DROID's t0 back-substitution guard (off = correct).
+        active: () int32 traced number of iterations to run (<= iters; None = iters): the
+            later ones are skipped (`lax.cond`, so they cost nothing and stay differentiable).
 
     Returns:
         poses (N, 7), disps (N, h, w), metrics: `cost` (iters,) weighted squared error before
         each iteration, `rcond` (iters,), `chol_ok` (iters,), `ill_conditioned` () any iteration,
-        `edge_overflow` () int32.
+        `edge_overflow` () int32 (skipped iterations repeat the last run one's values).
     """
+    step = functools.partial(
+        ba_step, lm=lm, ep=ep, max_degree=max_degree, motion_only=motion_only,
+        backsub_quirk=backsub_quirk,
+    )  # fmt: skip
 
-    def body(carry, _):
-        p, d = carry
-        p, d, m = ba_step(
-            dataclasses.replace(problem, poses=p, disps=d),
-            lm,
-            ep,
-            max_degree=max_degree,
-            motion_only=motion_only,
-            backsub_quirk=backsub_quirk,
-        )
-        return (p, d), m
+    def body(carry, k):
+        p, d, last = carry
+        prob = dataclasses.replace(problem, poses=p, disps=d)
+        if active is None:
+            p, d, m = step(prob)
+        else:
+            p, d, m = jax.lax.cond(k < active, step, lambda _: (p, d, last), prob)
+        return (p, d, m), m
 
-    (poses, disps), m = jax.lax.scan(body, (problem.poses, problem.disps), None, length=iters)
+    # metrics of one iteration, as the skip branch's placeholder before any iteration ran
+    shapes = jax.eval_shape(step, problem)[2]
+    zeros = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+    (poses, disps, _), m = jax.lax.scan(
+        body, (problem.poses, problem.disps, zeros), jnp.arange(iters)
+    )
     metrics = dict(
         cost=m["cost"],
         rcond=m["rcond"],
         chol_ok=m["chol_ok"],
         ill_conditioned=jnp.any(m["ill_conditioned"]),
-        edge_overflow=m["edge_overflow"][-1],
+        edge_overflow=jnp.max(m["edge_overflow"]),
     )
     return poses, disps, metrics

@@ -7,7 +7,8 @@ whole run:
 
 * `update`: one operator application on the active edges of the window (gathered into
   `max_factors` slots: targets, weights, damping), then `ba_iters` Gauss-Newton iterations of
-  dense BA over the window's active and inactive edges. Poses older than
+  dense BA over the window's active and inactive edges (`init_ba_iters` during the warmup
+  initialisation). Poses older than
   `count - frontend_window` (and the first `fix_gauge` slots) are held fixed; older slots
   reached by inactive edges keep the gauge, as DROID's window.
 * `frontend_phase`: the warmup initialisation at `count == warmup` (neighbourhood edges,
@@ -78,14 +79,25 @@ def depth_damping(damping: jax.Array) -> jax.Array:
 
 
 def bundle_adjust(
-    problem: ba.Problem, lm: jax.Array, ep: jax.Array, *, cfg: SlamConfig
+    problem: ba.Problem,
+    lm: jax.Array,
+    ep: jax.Array,
+    *,
+    cfg: SlamConfig,
+    initializing: jax.Array | bool = False,
 ) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
-    """The tracker's dense BA (frontend window and global): `ba_iters` GN iterations with
-    `MAX_DEGREE` edge blocks per source frame. Returns poses, disps and metrics as `ba.ba`."""
+    """The tracker's dense BA (frontend window and global): `ba_iters` GN iterations, or
+    `init_ba_iters` while `initializing` (() bool, traced), with `MAX_DEGREE` edge blocks per
+    source frame. Returns poses, disps and metrics as `ba.ba`."""
     tc = cfg.tracking
+    iters = max(tc.ba_iters, tc.init_ba_iters)
+    active = None
+    if tc.init_ba_iters != tc.ba_iters:
+        active = jnp.where(initializing, tc.init_ba_iters, tc.ba_iters)
     return ba.ba(
-        problem, lm, ep, iters=tc.ba_iters, max_degree=MAX_DEGREE, backsub_quirk=tc.backsub_quirk
-    )
+        problem, lm, ep, iters=iters, max_degree=MAX_DEGREE, backsub_quirk=tc.backsub_quirk,
+        active=active,
+    )  # fmt: skip
 
 
 def window_start(count: jax.Array, nw: int) -> jax.Array:
@@ -136,7 +148,9 @@ def update(
     problem = ba.Problem(
         poses, disps, kf.intrinsics, li, lj, target, weight, eta, use, _fixed(slots, count, cfg)
     )
-    poses, disps, m = bundle_adjust(problem, hyper.ba_lm, hyper.ba_ep, cfg=cfg)
+    poses, disps, m = bundle_adjust(
+        problem, hyper.ba_lm, hyper.ba_ep, cfg=cfg, initializing=~state.initialized
+    )
     kf = _replace(
         kf,
         poses=_unslice(kf.poses, poses, s0),

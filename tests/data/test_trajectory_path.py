@@ -23,6 +23,7 @@ from igslam_jax.data.synthetic import SyntheticDataset
 from igslam_jax.data.synthetic_scene import scene_from_seed
 from igslam_jax.data.synthetic_sequence import FAR_WALL, SyntheticSequence
 from igslam_jax.data.trajectory_path import (
+    BUILTIN_DIR,
     EUROC_T_BS_CAM0,
     ROOM_MARGIN,
     clearance,
@@ -196,6 +197,16 @@ def test_inward_shift_moves_a_window_just_inside_the_walls_and_no_more():
     wide = onp.stack([[lo[0] - 1.0, 0.0, 1.2], [hi[0] + 3.0, 0.0, 1.2]])
     moved = wide + inward_shift(scene, wide)
     assert moved[:, 0].mean() == pytest.approx(room.center[0])
+
+
+def test_shipped_trajectory_by_name_equals_reading_its_file():
+    traj = load_camera_trajectory("fr1_xyz")
+    assert traj.kind == "tum" and traj.rate == 30.0 and 11.5 < traj.duration <= 12.0
+    rows = onp.loadtxt(BUILTIN_DIR / "fr1_xyz.txt")
+    onp.testing.assert_allclose(traj.times, rows[:, 0] - rows[0, 0])
+    onp.testing.assert_allclose(traj.c2w[:, :3, 3], rows[:, 1:4])
+    with pytest.raises(UserError, match=r"fr9_nothing: trajectory file not found .*fr1_xyz"):
+        load_camera_trajectory("fr9_nothing")
 
 
 def test_room_scale_scales_the_floor_and_frees_long_windows(tmp_path):

@@ -192,6 +192,35 @@ def test_grad_of_pose_error_through_four_iterations_matches_fd(x64):
     onp.testing.assert_allclose(jnp.vdot(g, u), fd, rtol=1e-5)
 
 
+def test_traced_active_iterations_equal_that_many_and_differentiate(x64):
+    prob = make_problem(n=3, h=6, w=8)
+    poses0, disps0 = perturb(prob, n_fixed=1)
+    fixed = ba.gauge_mask(3, 1)
+
+    @jax.jit
+    def run(target, active):
+        problem = _problem(dict(prob, target=target), poses0, disps0, fixed)
+        return ba.ba(problem, 1e-4, 1e-3, iters=5, active=active)
+
+    t0 = prob["target"] + 0.1
+    for k in (1, 3, 5):
+        p, d, m = run(t0, jnp.asarray(k))
+        problem = _problem(dict(prob, target=t0), poses0, disps0, fixed)
+        p_ref, d_ref, m_ref = ba.ba(problem, 1e-4, 1e-3, iters=k)
+        onp.testing.assert_allclose(p, p_ref, rtol=1e-12, atol=1e-12)
+        onp.testing.assert_allclose(d, d_ref, rtol=1e-12, atol=1e-12)
+        onp.testing.assert_allclose(m["cost"][k - 1], m_ref["cost"][-1], rtol=1e-12)
+
+    def three(t):
+        problem = _problem(dict(prob, target=t), poses0, disps0, fixed)
+        return ba.ba(problem, 1e-4, 1e-3, iters=3)[0]
+
+    grad = jax.grad(lambda t: jnp.sum(run(t, jnp.asarray(3))[0] ** 2))(t0)
+    want = jax.grad(lambda t: jnp.sum(three(t) ** 2))(t0)
+    assert float(jnp.abs(want).max()) > 0
+    onp.testing.assert_allclose(grad, want, rtol=1e-9, atol=1e-12)
+
+
 def test_jit_compiles_once_while_edge_set_changes():
     prob = make_problem(n=4, h=6, w=8)
     prob = jax.tree.map(lambda x: x.astype(jnp.float32) if x.dtype == jnp.float64 else x, prob)
