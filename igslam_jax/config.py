@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import yaml
 
+from igslam_jax.config_ranges import check_ranges
 from igslam_jax.errors import UserError
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
@@ -305,11 +306,18 @@ def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     if path in seen:
         raise UserError(f"{path}: inherit_from cycle")
     try:
-        doc = yaml.safe_load(path.read_text()) or {}
+        doc = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         line = f":{mark.line + 1}" if mark is not None else ""
         raise UserError(f"{path}{line}: invalid YAML ({getattr(e, 'problem', e)})") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise UserError(f"{path}: cannot read config file ({e})") from None
+    if doc is None:
+        raise UserError(
+            f"{path}: empty config file (no settings); give the sections to change, or "
+            "'inherit_from: synthetic.yaml' for the built-in scene"
+        )
     if not isinstance(doc, dict):
         raise UserError(f"{path}: a config file must hold a mapping of sections")
     parent = doc.pop("inherit_from", None)
@@ -434,19 +442,22 @@ def load_config(
 def validate(cfg: SlamConfig) -> None:
     """Raise a one-line UserError naming the key of the first inconsistent value of `cfg`.
 
-    Only what the config decides on its own (choices, ranges, capacities against windows);
-    what depends on the data (frame counts, image sizes) is checked where the data is read.
-    H_out / W_out = 0 (chosen from the frames) passes.
+    Only what the config decides on its own: the range of every number
+    (`config_ranges.check_ranges`: sizes, capacities, intrinsics, counts, knobs), choices, and
+    capacities against windows; what depends on the data (frame counts, image sizes) is checked
+    where the data is read. H_out / W_out = 0 (chosen from the frames) passes.
     """
     # imported here: these modules import this one
     from igslam_jax.data.registry import READERS
     from igslam_jax.eval.ate import EVAL_ALIGN, check_alignment
     from igslam_jax.mapping.init import INIT_SCALES
+    from igslam_jax.mapping.losses import DEPTH_WEIGHTS
     from igslam_jax.mapping.mapper import INSERT_MASKS
     from igslam_jax.mapping.render import BACKENDS
     from igslam_jax.tracking.frontend import WINDOW_MARGIN
     from igslam_jax.tracking.operator import OPERATORS
 
+    check_ranges(cfg)
     cam, tc, mc = cfg.camera, cfg.tracking, cfg.mapping
     if cam.H_out % 8 or cam.W_out % 8:
         raise UserError(
@@ -481,6 +492,11 @@ def validate(cfg: SlamConfig) -> None:
         raise UserError(f"config key 'mapping.insert_mask': expected one of {INSERT_MASKS}")
     if not 0.0 < mc.init_opacity < 1.0:
         raise UserError("config key 'mapping.init_opacity': must be in (0, 1)")
+    if mc.depth_weight not in DEPTH_WEIGHTS:
+        raise UserError(
+            f"config key 'mapping.depth_weight': expected one of {', '.join(DEPTH_WEIGHTS)}, "
+            f"got {mc.depth_weight!r}"
+        )
     if mc.backend not in BACKENDS:
         raise UserError(f"config key 'mapping.backend': expected one of {BACKENDS}")
     if cfg.eval.every < 1:

@@ -4,6 +4,7 @@ of a config."""
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import jax
 import jax.numpy as jnp
@@ -19,7 +20,9 @@ from igslam_jax.config import (
     load_config,
     program_config,
     stack_hypers,
+    validate,
 )
+from igslam_jax.config_ranges import RANGES, range_error
 from igslam_jax.errors import UserError
 
 DATASETS = ["base", "synthetic", "synthetic_map", "replica", "tum", "scannet", "euroc", "own"]
@@ -185,3 +188,74 @@ def test_hyper_has_the_fields_and_defaults_of_its_yaml_section():
         leaf = getattr(h, f.name)
         assert leaf.dtype == jnp.float32 and leaf.shape == ()
         assert float(leaf) == pytest.approx(getattr(hc, f.name), rel=1e-6)
+
+
+def _outside(bound) -> list[float]:
+    """Values just outside `bound` (a `config_ranges.Bound`), each side it has."""
+    out = []
+    if bound.low is not None:
+        out.append(bound.low if bound.open_low else bound.low - 1)
+    if bound.high is not None:
+        out.append(bound.high + 0.5 if not bound.open_high else bound.high)
+    return out
+
+
+def _with_key(cfg: SlamConfig, key: str, value) -> SlamConfig:
+    """`cfg` with the dotted `key` replaced by `value` (no checks: `validate` is under test)."""
+    section, name = key.split(".")
+    return dataclasses.replace(
+        cfg, **{section: dataclasses.replace(getattr(cfg, section), **{name: value})}
+    )
+
+
+@pytest.mark.parametrize("key", sorted(RANGES))
+def test_every_range_is_checked_naming_its_key(key):
+    """Each key of `RANGES` exists, its default is in range, and a value just outside its
+    interval (for a list: as one element) is refused by `validate` naming the key."""
+    cfg = load_config(None)
+    section, name = key.split(".")
+    default = getattr(getattr(cfg, section), name)
+    assert range_error(key, default) is None, default
+    for bad in _outside(RANGES[key]):
+        value = (bad,) if isinstance(default, tuple) else type(default)(bad)
+        with pytest.raises(UserError, match=f"config key '{re.escape(key)}': must be ") as e:
+            validate(_with_key(cfg, key, value))
+        assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("mapping.g_max=0", "mapping.g_max"),
+        ("camera.H=0", "camera.H"),
+        ("camera.W_out=-8", "camera.W_out"),
+        ("camera.fx=0", "camera.fx"),
+        ("camera.cx=.nan", "camera.cx"),
+        ("camera.distortion=[0.1, .inf, 0, 0]", "camera.distortion"),
+        ("mapping.pyramid_scales=[]", "mapping.pyramid_scales"),
+        ("mapping.depth_weight=inv_cube", "mapping.depth_weight"),
+        ("hyper.lr_tau=.inf", "hyper.lr_tau"),
+    ],
+)
+def test_sizes_intrinsics_and_knobs_are_refused_at_load_naming_the_key(override, key):
+    with pytest.raises(UserError, match=f"config key '{re.escape(key)}'"):
+        load_config(None, [override])
+
+
+def test_working_size_zero_is_chosen_from_the_raw_size():
+    """H_out = 0 is no error: the readers (the built-in scene too) choose the working size."""
+    from igslam_jax.data.synthetic import SyntheticDataset
+
+    cfg = load_config(None, ["camera.H_out=0", "data.synthetic.num_frames=2"])
+    ds = SyntheticDataset(cfg, cache_dir=None)
+    assert (ds.camera.H_out, ds.camera.W_out) == (cfg.camera.H, cfg.camera.W)
+    assert ds[0].image.shape == (cfg.camera.H, cfg.camera.W, 3)
+
+
+@pytest.mark.parametrize("text", ["", "# only a comment\n"])
+def test_an_empty_config_file_is_refused(tmp_path, text):
+    """An empty file would silently mean the built-in scene's defaults: refused, naming it."""
+    path = tmp_path / "empty.yaml"
+    path.write_text(text)
+    with pytest.raises(UserError, match="empty.yaml: empty config file"):
+        load_config(path)

@@ -4,7 +4,8 @@
 `cfg.data.synthetic.seed` (igslam_jax.data.synthetic_scene), its camera path sampled at
 `num_frames` / `fps` (or a real trajectory window, and any real-camera nuisances:
 igslam_jax.data.synthetic_sequence), clipped by `data.start_idx / stride / max_frames`. Frames are rendered
-directly at the working resolution (camera.H_out x W_out) with `camera.intrinsics_out()`, not
+directly at the working resolution (camera.H_out x W_out, where 0 chosen from the raw size as
+the readers do: `igslam_jax.data.working_size`) with `camera.intrinsics_out()`, not
 rendered at the raw size and resized: the geometry is the same as the loaders' resize + crop rule
 and the ground-truth depth stays exact. (The DROID-family intrinsics scaling has no half-pixel
 correction, so a raw frame resized by a loader sits a fraction of a pixel away from its scaled
@@ -54,6 +55,7 @@ from igslam_jax.data.frame_list import FrameList
 from igslam_jax.data.preprocess import select_indices
 from igslam_jax.data.synthetic_scene import SyntheticScene
 from igslam_jax.data.synthetic_sequence import SyntheticSequence
+from igslam_jax.data.working_size import with_working_size
 from igslam_jax.errors import UserError
 from igslam_jax.io.trajectory import matrix_to_quat_xyzw
 
@@ -113,7 +115,7 @@ class SyntheticDataset(FrameList):
         self.scene: SyntheticScene = self.sequence.scene
         self._keep = select_indices(syn.num_frames, cfg.data, f"synthetic scene {name}")
         super().__init__(name, self.sequence.timestamps[self._keep], self.sequence.c2w[self._keep])
-        cam = cfg.camera
+        self.camera = cam = with_working_size(cfg.camera)  # a working size of 0: the raw one's
         intr = tuple(float(v) for v in cam.intrinsics_out())
         self._intrinsics = onp.asarray(intr, onp.float64)
         self._view = _View(
