@@ -28,8 +28,9 @@ from igslam_jax.eval.ate import EVAL_ALIGN, ate_rmse, check_alignment
 from igslam_jax.eval.depth import depth_l1_cm
 from igslam_jax.eval.image_metrics import psnr, ssim
 from igslam_jax.eval.protocol import eval_frame_indices, summarize
+from igslam_jax.io.atomic import write_bytes_atomic
 from igslam_jax.io.plots import plot_per_frame, plot_trajectory
-from igslam_jax.io.rundir import METRIC_KEYS, peak_rss_mb, write_bytes_atomic
+from igslam_jax.io.rundir import METRIC_KEYS, peak_rss_mb
 from igslam_jax.mapping.gaussians import GaussianBuffer
 from igslam_jax.mapping.sequence import render_frames
 

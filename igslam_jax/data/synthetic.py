@@ -57,6 +57,7 @@ from igslam_jax.data.synthetic_scene import SyntheticScene
 from igslam_jax.data.synthetic_sequence import SyntheticSequence
 from igslam_jax.data.working_size import with_working_size
 from igslam_jax.errors import UserError
+from igslam_jax.io.atomic import os_reason
 from igslam_jax.io.trajectory import matrix_to_quat_xyzw
 
 FORMATS = ("tum", "replica")
@@ -257,8 +258,11 @@ def write_synthetic(
     t, c2w = seq.timestamps, seq.c2w
     intr = (cam.fx, cam.fy, cam.cx, cam.cy)
     scale = DEPTH_SCALE[fmt]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    except OSError as e:
+        raise UserError(f"{out}: cannot create the folder ({os_reason(e)})") from None
     try:
         if fmt == "tum":
             (tmp / "rgb").mkdir()
@@ -302,6 +306,9 @@ def write_synthetic(
         if out.is_dir():
             out.rmdir()  # empty (checked above)
         os.replace(tmp, out)
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise UserError(f"{out}: cannot write ({os_reason(e)})") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

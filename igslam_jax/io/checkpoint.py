@@ -20,7 +20,7 @@ import jax
 import numpy as onp
 
 from igslam_jax.errors import UserError
-from igslam_jax.io.rundir import write_bytes_atomic
+from igslam_jax.io.atomic import write_bytes_atomic
 
 _META = "__meta__"
 

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as onp  # noqa: E402
 
-from igslam_jax.io.rundir import write_bytes_atomic  # noqa: E402
+from igslam_jax.io.atomic import write_bytes_atomic  # noqa: E402
 
 
 def _save(fig, path: str | Path) -> None:

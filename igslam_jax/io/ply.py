@@ -8,13 +8,14 @@ log standard deviations; rotations as (w, x, y, z) quaternions. Only valid Gauss
 
 from __future__ import annotations
 
-import os
+import io
 from pathlib import Path
 
 import numpy as onp
 from plyfile import PlyData, PlyElement, PlyParseError
 
 from igslam_jax.errors import UserError
+from igslam_jax.io.atomic import write_bytes_atomic
 
 SH_C0 = 0.28209479177387814
 N_REST_DEGREE3 = 45
@@ -52,10 +53,9 @@ def write_ply(path: str | Path, gaussians, *, pad_sh_rest: bool = False) -> int:
     data = onp.zeros(n, dtype=[(name, "<f4") for name in names])  # normals, f_rest stay zero
     for name, values in cols.items():
         data[name] = values
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    PlyData([PlyElement.describe(data, "vertex")], text=False, byte_order="<").write(str(tmp))
-    os.replace(tmp, path)
+    buf = io.BytesIO()
+    PlyData([PlyElement.describe(data, "vertex")], text=False, byte_order="<").write(buf)
+    write_bytes_atomic(path, buf.getvalue())
     return n
 
 

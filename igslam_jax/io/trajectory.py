@@ -13,14 +13,14 @@ Shapes:
 
 from __future__ import annotations
 
-import contextlib
+import io
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from igslam_jax.errors import UserError, where
+from igslam_jax.io.atomic import write_text_atomic
 from igslam_jax.io.text_rows import content_lines, parse_floats
 
 _TUM_HEADER = "# timestamp tx ty tz qx qy qz qw (camera-to-world, seconds)\n"
@@ -141,7 +141,7 @@ def read_tum_trajectory(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray
 
 
 def write_tum_trajectory(path: str | os.PathLike, timestamps: np.ndarray, c2w: np.ndarray) -> None:
-    """Write a TUM trajectory file atomically (temporary file in the same folder, then rename).
+    """Write a TUM trajectory file atomically (`igslam_jax.io.atomic`, mode 0644 as every output).
 
     Args:
         path: output file.
@@ -156,17 +156,10 @@ def write_tum_trajectory(path: str | os.PathLike, timestamps: np.ndarray, c2w: n
         )
     q = matrix_to_quat_xyzw(c2w[:, :3, :3])
     table = np.concatenate([timestamps[:, None], c2w[:, :3, 3], q], axis=1)
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(_TUM_HEADER)
-            np.savetxt(f, table, fmt=["%.9f"] + ["%.12f"] * 7)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    buf = io.StringIO()
+    buf.write(_TUM_HEADER)
+    np.savetxt(buf, table, fmt=["%.9f"] + ["%.12f"] * 7)
+    write_text_atomic(path, buf.getvalue())
 
 
 def read_euroc_groundtruth(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
