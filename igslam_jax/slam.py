@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import threading
 import time
 from typing import Any
 
@@ -237,7 +238,7 @@ def finish_specs(state: SlamState) -> tuple:
     return (state.cfg, *spec((state.tracker, state.mapper, state.hyper, state.params)))
 
 
-def precompile_finish(specs: tuple) -> None:
+def precompile_finish(specs: tuple, stop: threading.Event | None = None) -> None:
     """Compile, without running anything, the programs `finish` and `evaluate` run besides the
     step: post-processing, the trajectory filler's chunk and the evaluation render.
 
@@ -247,16 +248,23 @@ def precompile_finish(specs: tuple) -> None:
 
     Args:
         specs: `finish_specs(state)` of the state before the first step.
+        stop: once set, no further program is compiled (the one compiling runs to its end).
     """
     cfg, tracker, mapper, hyper, params = specs
     h, w = cfg.camera.H_out, cfg.camera.W_out
-    if cfg.mapping.post_processing:
-        _postprocess_program(cfg).lower(mapper, tracker.kf, hyper).compile()
     images = jax.ShapeDtypeStruct((filler.CHUNK, h, w, 3), jnp.float32)
     frames = jax.ShapeDtypeStruct((filler.CHUNK,), jnp.int32)
-    filler.fill_chunk.lower(tracker.kf, images, frames, params, hyper, cfg=cfg).compile()
     f32 = functools.partial(jax.ShapeDtypeStruct, dtype=jnp.float32)
-    eval_renderer(cfg.mapping, h, w).lower(mapper.gaussians, f32((4, 4)), f32((4,))).compile()
+    programs = [
+        lambda: filler.fill_chunk.lower(tracker.kf, images, frames, params, hyper, cfg=cfg),
+        lambda: eval_renderer(cfg.mapping, h, w).lower(mapper.gaussians, f32((4, 4)), f32((4,))),
+    ]
+    if cfg.mapping.post_processing:
+        programs.insert(0, lambda: _postprocess_program(cfg).lower(mapper, tracker.kf, hyper))
+    for lowered in programs:
+        if stop is not None and stop.is_set():
+            return
+        lowered().compile()
 
 
 @dataclasses.dataclass

@@ -9,6 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import jax
 import numpy as onp
@@ -210,3 +215,64 @@ def test_unreadable_frame_is_skipped_with_a_warning(capsys):
     again = run_cmd.SafeFrames(_Flaky(), (6, 8))
     images = [again[i].image for i in range(4)]  # in order, as the trajectory filler reads
     onp.testing.assert_allclose(images[2], 0.2)  # the previous readable image stands in
+
+
+def test_ctrl_c_while_the_first_step_compiles_exits_130_and_resumes(runs, tmp_path):
+    """SIGINT to a real `igslam run` process while its first step compiles: it stops after
+    that step (exit code 130, no abort, no traceback), and `--resume` then ends with exactly
+    the uninterrupted run's trajectory."""
+    out = tmp_path / "cut"
+    env = dict(os.environ, IGSLAM_JAX_CACHE="")  # no disk cache: the step really compiles
+    cmd = [sys.executable, "-m", "igslam_jax.cli", *_args(out)]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        while not (out / "config.yaml").exists():  # written right before the first step
+            assert proc.poll() is None, proc.communicate()[1]
+            time.sleep(0.1)
+        time.sleep(1.0)  # tracing and compiling take tens of seconds
+        proc.send_signal(signal.SIGINT)
+        err = proc.communicate(timeout=600)[1]
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    for crash in ("Traceback", "terminate called", "Fatal Python error"):
+        assert crash not in err, err
+    assert "stopping after the current step" in err
+    assert "interrupted after frame 1;" in err, err  # the signal came during the first step
+    assert (out / "checkpoint.npz").is_file() and not (out / "metrics.json").exists()
+    assert cli.main(["run", "--out", str(out), "--resume", "--no-progress"]) == 0
+    full, _ = runs
+    assert (out / "trajectory.txt").read_text() == (full / "trajectory.txt").read_text()
+
+
+class _NoDepth(_Flaky):
+    def __getitem__(self, i):
+        from igslam_jax.data.frame import DepthUnreadable
+
+        frame = super().__getitem__(i if i != 2 else 1)
+        if i == 2:
+            raise DepthUnreadable("/data/depth/0002.png: cannot read depth image", frame)
+        return frame
+
+
+def test_a_frame_whose_depth_is_unreadable_is_kept_without_depth(capsys):
+    """A zero-byte depth PNG loses the frame its depth only: its image is tracked (it used to
+    skip the whole frame), with one warning naming the file."""
+    frames = run_cmd.SafeFrames(_NoDepth(), (6, 8))
+    inputs = [frames.track_input(i, 0.0) for i in range(4)]
+    assert "0002.png" in capsys.readouterr().err
+    assert frames.bad == {} and frames.no_depth.keys() == {2}
+    onp.testing.assert_allclose(onp.asarray(inputs[2].image), 0.2)  # its own image, tracked
+    assert frames[2].gt_depth is None
+
+
+def test_no_readable_frame_is_found_before_anything_compiles(capsys):
+    from igslam_jax.commands.frames import first_readable
+
+    class _Unreadable(_Flaky):
+        def __getitem__(self, i):
+            raise UserError(f"/data/rgb/{i:04d}.png: cannot read image")
+
+    assert first_readable(_Flaky()) == 0
+    with pytest.raises(UserError, match=r"flaky: no frame could be read \(frame 0: /data/rgb/0000"):
+        first_readable(_Unreadable())

@@ -34,7 +34,7 @@ from igslam_jax.data.registry import open_dataset, resolve_camera
 from igslam_jax.errors import UserError
 from igslam_jax.evaluation import metrics_json, render_metrics, split_overflow, write_plots
 from igslam_jax.io.ply import write_ply
-from igslam_jax.io.rundir import prepare_run_dir, write_config, write_metrics
+from igslam_jax.io.rundir import check_run_dir, prepare_run_dir, write_config, write_metrics
 from igslam_jax.mapping.mapper import metrics_of
 from igslam_jax.mapping.sequence import keyframe_data, map_sequence
 
@@ -72,6 +72,7 @@ def main(args: argparse.Namespace) -> int:
     if not args.depth_noise >= 0:
         raise UserError(f"--depth-noise: must be >= 0, got {args.depth_noise}")
     t_start, cpu_start = time.perf_counter(), time.process_time()
+    check_run_dir(args.out)  # a finished --out: before reading anything
     cfg = config_from_args(args)
     dataset = open_dataset(cfg)
     cfg = resolve_camera(cfg, dataset)
@@ -80,8 +81,6 @@ def main(args: argparse.Namespace) -> int:
         raise UserError(f"dataset {dataset.name}: no frames")
     if dataset.gt_poses is None:
         raise UserError(f"dataset {dataset.name}: igslam map needs ground-truth poses")
-    out = prepare_run_dir(args.out)
-    write_config(out, cfg)
 
     kf_idx = list(range(0, n, args.kf_every))
     rng = onp.random.default_rng(args.noise_seed)
@@ -100,6 +99,8 @@ def main(args: argparse.Namespace) -> int:
     kfs = keyframe_data(
         onp.stack(imgs), onp.stack(deps), w2c[kf_idx], intr, variances=onp.stack(vars_)
     )
+    out = prepare_run_dir(args.out)  # every input read: the run directory now
+    write_config(out, cfg)
 
     bar = tqdm(total=len(kf_idx), desc="map", unit="kf", disable=args.no_progress)
 

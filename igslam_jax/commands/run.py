@@ -9,11 +9,18 @@ global BA, trajectory filler, post-processing) and `slam.evaluate`. Writes to th
 * `metrics.json` (`evaluation.metrics_json`: the common keys, `no_post` = image metrics before
   post-processing, tracking and mapping counters, timings, per-frame metrics), `trajectory.png`,
   `psnr_per_frame.png`;
-* `checkpoint.npz` every `run.checkpoint_every` frames and on Ctrl-C; `--resume` continues from
-  it (same config) and ends with the same results as an uninterrupted run.
+* `checkpoint.npz` every `run.checkpoint_every` frames and on Ctrl-C (the one before kept as
+  `checkpoint.prev.npz`); `--resume` continues from it (same config), or from the previous one
+  when it is damaged, and ends with the same results as an uninterrupted run.
 
-Without `--data` it runs the built-in synthetic scene. A frame whose image cannot be read is
-skipped with a warning naming it (it is tracked as a blank frame, which the tracker skips).
+Without `--data` it runs the built-in synthetic scene. Everything that can be checked is checked
+before the first step compiles (config, input files, the checkpoint to resume, that some frame
+can be read), and the run directory and its `config.yaml` are written only then. A frame whose
+image cannot be read is skipped with a warning naming it (it is tracked as a blank frame, which
+the tracker skips); a frame whose ground-truth depth alone cannot be read is tracked, and
+evaluated without the depth metric (`frames_without_depth` in metrics.json). Ctrl-C while
+tracking stops after the current step (`igslam_jax.commands.interrupt`), writes the checkpoint
+and exits with code 130.
 """
 
 from __future__ import annotations
@@ -25,7 +32,6 @@ import time
 from pathlib import Path
 
 import jax
-import numpy as onp
 from tqdm import tqdm
 
 from igslam_jax import slam
@@ -36,16 +42,32 @@ from igslam_jax.commands.common import (
     overrides_from_args,
     update_operator_params,
 )
+from igslam_jax.commands.frames import SafeFrames, first_readable
+from igslam_jax.commands.interrupt import DeferredInterrupt
 from igslam_jax.config import config_to_dict, load_config
 from igslam_jax.data.registry import open_dataset, resolve_camera
 from igslam_jax.errors import UserError
 from igslam_jax.evaluation import metrics_json, split_overflow, write_plots
-from igslam_jax.io.checkpoint import load_checkpoint, save_checkpoint
+from igslam_jax.io.checkpoint import (
+    CheckpointDamaged,
+    CheckpointMissing,
+    SavedCheckpoint,
+    read_latest_checkpoint,
+    restore_checkpoint,
+    save_checkpoint,
+)
 from igslam_jax.io.ply import write_ply
-from igslam_jax.io.rundir import prepare_run_dir, write_config, write_metrics
+from igslam_jax.io.rundir import (
+    check_run_dir,
+    holds_results,
+    prepare_run_dir,
+    write_config,
+    write_metrics,
+)
 from igslam_jax.io.trajectory import write_tum_trajectory
 
 CHECKPOINT = "checkpoint.npz"
+DAMAGED = "checkpoint.damaged.npz"  # a damaged newest checkpoint, moved aside on resuming
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -56,78 +78,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
-class SafeFrames:
-    """A dataset view that turns an unreadable frame into a blank one (and remembers it).
-
-    The tracker skips blank frames, so indices stay aligned with the stream; the filler gets the
-    last readable image for a skipped frame.
-    """
-
-    def __init__(self, dataset, shape: tuple[int, int]):
-        self.dataset = dataset
-        self.name = getattr(dataset, "name", "")
-        self.shape = shape
-        self.bad: dict[int, str] = {}
-        self._last_good = None
-
-    def __len__(self) -> int:
-        return len(self.dataset)
-
-    @property
-    def timestamps(self):
-        return self.dataset.timestamps
-
-    @property
-    def gt_poses(self):
-        return self.dataset.gt_poses
-
-    def __getitem__(self, i: int):
-        try:
-            frame = self.dataset[i]
-        except UserError as e:
-            if i not in self.bad:
-                self.bad[i] = str(e)
-                tqdm.write(f"warning: skipping frame {i}: {e}", file=sys.stderr)
-            from igslam_jax.data.frame import Frame
-
-            base = self._last_good
-            image = onp.zeros((*self.shape, 3), onp.float32) if base is None else base.image
-            intr = None if base is None else base.intrinsics
-            return Frame(
-                index=i,
-                timestamp=float(self.timestamps[i]),
-                image=image,
-                intrinsics=intr,
-                name=f"unreadable frame {i}",
-            )
-        self._last_good = frame
-        return frame
-
-    def track_input(self, i: int, t0: float) -> slam.FrameInput:
-        """The frame for the tracker: blank when unreadable (the tracker skips it)."""
-        frame = self[i]
-        if i in self.bad:
-            frame = type(frame)(
-                index=i,
-                timestamp=frame.timestamp,
-                image=onp.zeros((*self.shape, 3), onp.float32),
-                intrinsics=frame.intrinsics,
-            )
-        return slam.frame_input(frame, t0)
-
-
 class Precompile:
     """`slam.precompile_finish` in a daemon thread (started at construction), so that finish's
-    programs compile while the first step does; `wait()` joins it and re-raises its error."""
+    programs compile while the first step does; `wait()` joins it and re-raises its error.
+
+    As a context manager it stops the thread on leaving (`stop`): the interpreter must not exit
+    while the thread is inside XLA's compiler (see `igslam_jax.commands.interrupt`).
+    """
 
     def __init__(self, specs):
         self._error: BaseException | None = None
+        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, args=(specs,), daemon=True)
         self._thread.start()
 
     def _run(self, specs) -> None:
         try:
-            slam.precompile_finish(specs)
+            slam.precompile_finish(specs, stop=self._stop)
         except BaseException as e:  # handed to the main thread by wait()
             self._error = e
 
@@ -135,6 +102,17 @@ class Precompile:
         self._thread.join()
         if self._error is not None:
             raise self._error
+
+    def stop(self) -> None:
+        """Compile no further program and wait for the one compiling to end."""
+        self._stop.set()
+        self._thread.join()
+
+    def __enter__(self) -> Precompile:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
 
 
 def _resolve_config(args):
@@ -159,65 +137,113 @@ def _resolve_config(args):
     return resolve_camera(cfg, dataset), dataset
 
 
+def _saved_checkpoint(out: Path) -> SavedCheckpoint:
+    """The checkpoint `--resume` continues from (before anything is built or compiled)."""
+    try:
+        return read_latest_checkpoint(out / CHECKPOINT)
+    except CheckpointMissing as e:
+        again = "start afresh with another --out"
+        if not holds_results(out):
+            again = "the run stopped before its first one: run it again without --resume"
+        raise UserError(f"{e}; {again}") from None
+    except CheckpointDamaged as e:
+        raise UserError(f"{e}; it cannot be resumed: start afresh with another --out") from None
+
+
+def _resumed(saved: SavedCheckpoint, template, out: Path):
+    """The state of `saved` (in the structure of `template`); a damaged newest generation is
+    moved aside (so that the next checkpoint does not push the good one out), with a warning."""
+    state = restore_checkpoint(saved, template)
+    if saved.note:
+        ckpt = out / CHECKPOINT
+        if ckpt.exists():
+            ckpt.replace(out / DAMAGED)
+        print(
+            f"warning: {saved.note}; resuming from the previous checkpoint {saved.path} "
+            f"(frame {saved.meta['next_frame']})",
+            file=sys.stderr,
+        )
+    return state
+
+
 def main(args: argparse.Namespace) -> int:
+    check_run_dir(args.out, resume=args.resume)  # a finished --out: before reading anything
     cfg, dataset = _resolve_config(args)
     params = update_operator_params(cfg)
     n = len(dataset)
     if n == 0:
         raise UserError(f"dataset {dataset.name}: no frames")
-    out = prepare_run_dir(args.out, resume=args.resume)
+    out = Path(args.out)
+    saved = _saved_checkpoint(out) if args.resume else None
+    first_readable(dataset)  # an empty rgb/ or images of another size: before compiling
     frames = SafeFrames(dataset, (cfg.camera.H_out, cfg.camera.W_out))
     t0 = float(frames.timestamps[0])
     state = slam.init_state(cfg, cfg.hyper.to_hyper(), frames[0], params=params)
     start, elapsed = 0, 0.0
     ckpt = out / CHECKPOINT
-    if args.resume:
-        state, meta = load_checkpoint(ckpt, state)
-        start, elapsed = int(meta["next_frame"]), float(meta["elapsed_s"])
-        frames.bad.update({int(k): v for k, v in meta.get("bad_frames", {}).items()})
-    else:
+    if saved is not None:
+        state = _resumed(saved, state, out)
+        start, elapsed = int(saved.meta["next_frame"]), float(saved.meta.get("elapsed_s", 0.0))
+        frames.bad.update({int(k): v for k, v in saved.meta.get("bad_frames", {}).items()})
+        frames.no_depth.update({int(k): v for k, v in saved.meta.get("no_depth", {}).items()})
+        out = prepare_run_dir(out, resume=True)
+    else:  # the input and the config passed every check: the run directory now
+        out = prepare_run_dir(out)
         write_config(out, cfg)
     step = slam.make_step()
 
     def checkpoint(next_frame: int, seconds: float) -> None:
-        meta = {"next_frame": next_frame, "elapsed_s": seconds, "bad_frames": frames.bad}
+        meta = {
+            "next_frame": next_frame,
+            "elapsed_s": seconds,
+            "bad_frames": frames.bad,
+            "no_depth": frames.no_depth,
+        }
         save_checkpoint(ckpt, state, meta)
 
-    warm = Precompile(slam.finish_specs(state))
     every = cfg.run.checkpoint_every
     bar = tqdm(total=n, initial=start, desc="slam", unit="frame", disable=args.no_progress)
     t_run = time.perf_counter()
     i, done, t_first = start, start, 0.0
-    try:
-        for i in range(start, n):
-            state, step_out = step(state, frames.track_input(i, t0))
-            if i == start:
-                jax.block_until_ready(step_out)
-                t_first = time.perf_counter() - t_run  # mostly the compilation
-            done = i + 1
-            if every and done % every == 0 and done < n:
+    with DeferredInterrupt() as interrupt, Precompile(slam.finish_specs(state)) as warm:
+        try:
+            for i in range(start, n):
+                state, step_out = step(state, frames.track_input(i, t0))
+                if i == start:
+                    jax.block_until_ready(step_out)
+                    t_first = time.perf_counter() - t_run  # mostly the compilation
+                done = i + 1
+                if every and done % every == 0 and done < n:
+                    checkpoint(done, elapsed + time.perf_counter() - t_run)
+                if not args.no_progress:
+                    fps = (done - start) / max(time.perf_counter() - t_run, 1e-9)
+                    bar.set_postfix(fps=f"{fps:.2f}", kf=int(step_out["num_keyframes"]))
+                bar.update(1)
+                interrupt.check()  # Ctrl-C: here, between steps, never inside a compilation
+            bar.close()
+            jax.block_until_ready(state)
+            t_track = elapsed + time.perf_counter() - t_run
+            if len(frames.bad) == n:
+                raise UserError(
+                    f"{dataset.name}: no frame could be read (frame 0: {frames.bad[0]})"
+                )
+            initialized = bool(state.tracker.initialized)
+            if not initialized:
+                print(never_initialized(cfg, int(state.tracker.kf.count)), file=sys.stderr)
+            checkpoint(n, t_track)
+            warm.wait()
+            interrupt.check()
+        except KeyboardInterrupt:
+            bar.close()
+            warm.stop()
+            leaves = jax.tree_util.tree_leaves(state)
+            if not any(getattr(x, "is_deleted", lambda: False)() for x in leaves):
                 checkpoint(done, elapsed + time.perf_counter() - t_run)
-            if not args.no_progress:
-                fps = (done - start) / max(time.perf_counter() - t_run, 1e-9)
-                bar.set_postfix(fps=f"{fps:.2f}", kf=int(step_out["num_keyframes"]))
-            bar.update(1)
-    except KeyboardInterrupt:
-        bar.close()
-        leaves = jax.tree_util.tree_leaves(state)
-        if not any(getattr(x, "is_deleted", lambda: False)() for x in leaves):
-            checkpoint(done, elapsed + time.perf_counter() - t_run)
-        print(f"interrupted after frame {done}; resume with --resume --out {out}", file=sys.stderr)
-        raise
-    bar.close()
-    jax.block_until_ready(state)
-    t_track = elapsed + time.perf_counter() - t_run
-    if len(frames.bad) == n:
-        raise UserError(f"{dataset.name}: no frame could be read (frame 0: {frames.bad[0]})")
-    initialized = bool(state.tracker.initialized)
-    if not initialized:
-        print(never_initialized(cfg, int(state.tracker.kf.count)), file=sys.stderr)
-    checkpoint(n, t_track)
-    warm.wait()
+            print(
+                f"interrupted after frame {done}; resume with --resume --out {out}",
+                file=sys.stderr,
+            )
+            raise
 
     t1 = time.perf_counter()
     result = slam.finish(state, frames)
@@ -263,6 +289,7 @@ def main(args: argparse.Namespace) -> int:
         },
         compilations=int(step._cache_size()),
         unreadable_frames={str(k): v for k, v in frames.bad.items()},
+        frames_without_depth={str(k): v for k, v in frames.no_depth.items()},
         counters=counters,
         per_frame=ev["per_frame"],
     )

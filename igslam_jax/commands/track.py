@@ -37,7 +37,7 @@ from igslam_jax.evaluation import (
     trajectory_metrics,
     write_plots,
 )
-from igslam_jax.io.rundir import prepare_run_dir, write_config, write_metrics
+from igslam_jax.io.rundir import check_run_dir, prepare_run_dir, write_config, write_metrics
 from igslam_jax.io.trajectory import write_tum_trajectory
 from igslam_jax.tracking.track import track_sequence
 
@@ -48,6 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_run_dir(args.out)  # a finished --out: before reading anything
     cfg = config_from_args(args)
     params = update_operator_params(cfg)
     dataset = open_dataset(cfg)

@@ -1,4 +1,5 @@
-"""The frame record every reader yields, and the dataset interface."""
+"""The frame record every reader yields, the dataset interface, and the error of a frame whose
+ground-truth depth alone cannot be read."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ import dataclasses
 from typing import Protocol
 
 import numpy as onp
+
+from igslam_jax.errors import UserError
 
 
 @dataclasses.dataclass
@@ -40,3 +43,15 @@ class Dataset(Protocol):
     @property
     def gt_poses(self) -> onp.ndarray | None:  # (N, 4, 4) camera-to-world, or None
         ...
+
+
+class DepthUnreadable(UserError):
+    """A frame whose image was read but whose ground-truth depth file cannot be used.
+
+    `frame` is the frame without depth (`gt_depth` None): commands that only evaluate with the
+    depth (`igslam run`) go on with it and warn; the others report the error.
+    """
+
+    def __init__(self, message: str, frame: Frame):
+        super().__init__(message)
+        self.frame = frame

@@ -27,7 +27,7 @@ import cv2
 import numpy as onp
 
 from igslam_jax.config import CameraConfig, DataConfig, SlamConfig
-from igslam_jax.data.frame import Frame
+from igslam_jax.data.frame import DepthUnreadable, Frame
 from igslam_jax.data.frame_list import FrameList
 from igslam_jax.data.working_size import with_working_size
 from igslam_jax.errors import UserError
@@ -254,7 +254,8 @@ class ImageSequence(FrameList):
 
     Readers collect the full (associated) lists, then this class applies start_idx / stride /
     max_frames and loads one frame per `__getitem__`. GT poses that are invalid (NaN/inf) are
-    kept as NaN rows in `gt_poses` and yield `Frame.gt_pose = None`. A working size of 0 in the
+    kept as NaN rows in `gt_poses` and yield `Frame.gt_pose = None`. A depth file that cannot
+    be used raises `DepthUnreadable`, which carries the frame without its depth. A working size of 0 in the
     camera is chosen from its raw size (`igslam_jax.data.working_size`).
 
     Shapes:
@@ -301,18 +302,19 @@ class ImageSequence(FrameList):
             expect_hw=self._color_hw,
             remap=self._remap,
         )
-        depth = None
-        if self._depths is not None:
-            dpath = self._depths[i]
-            depth = prepare_depth(
-                read_depth(dpath, self.camera.png_depth_scale), self.camera, name=str(dpath)
-            )
-        return Frame(
+        frame = Frame(
             index=i,
             timestamp=float(self._timestamps[i]),
             image=image,
             intrinsics=self._intrinsics.copy(),
             gt_pose=pose_or_none(None if self._gt is None else self._gt[i]),
-            gt_depth=depth,
             name=str(path),
         )
+        if self._depths is not None:
+            dpath = self._depths[i]
+            try:
+                raw = read_depth(dpath, self.camera.png_depth_scale)
+                frame.gt_depth = prepare_depth(raw, self.camera, name=str(dpath))
+            except UserError as e:
+                raise DepthUnreadable(str(e), frame) from None
+        return frame
