@@ -1,11 +1,14 @@
-"""User-facing errors.
+"""User-facing errors and warnings.
 
 Anything the user can cause (a missing file, a malformed line, a wrong image size, a bad config
 key, NaN depth in an input) raises `UserError` with one line naming the file/line or key. The CLI
-prints that line and exits with code 2, without a traceback.
+prints that line and exits with code 2, without a traceback. Input that is usable but suspect
+(duplicate timestamps, say) is reported with `warn`: one line on stderr, and the command goes on.
 """
 
 from __future__ import annotations
+
+import sys
 
 
 class UserError(Exception):
@@ -17,3 +20,8 @@ class UserError(Exception):
 def where(path: object, line: int | None = None) -> str:
     """Format a location prefix ``path:line`` for error messages (line is 1-based)."""
     return f"{path}:{line}" if line is not None else f"{path}"
+
+
+def warn(message: str) -> None:
+    """Print ``warning: <message>`` (one line naming the file or key) to stderr."""
+    print(f"warning: {message}", file=sys.stderr, flush=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from igslam_jax.errors import UserError
 from igslam_jax.eval.ate import ALIGNMENTS, ate_result_from_files
 
 
@@ -27,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if not 0 <= args.max_diff < float("inf"):
+        raise UserError(f"--max-diff: must be a number of seconds >= 0, got {args.max_diff}")
     r = ate_result_from_files(args.gt, args.est, args.align, args.max_diff)
     print(f"{r.rmse:.6f}")
     print(

@@ -4,7 +4,8 @@ Reads the run directory's `config.yaml`, `map.ply`, `trajectory.txt` (when prese
 the ground-truth poses, as `igslam map` uses) and `keyframes.txt`, reopens the dataset, renders
 the evaluation frames again and rewrites `metrics.json` (`evaluation.metrics_json`: the metric
 keys are replaced, the rest of the old file, e.g. its fps, overflow and timings, is kept),
-`renders/` and the plots.
+`renders/` and the plots. A damaged `metrics.json` (truncated, not a JSON object) is refused
+before anything is rendered, since rewriting it would drop what cannot be recomputed.
 """
 
 from __future__ import annotations
@@ -47,21 +48,39 @@ def gaussians_from_ply(path: Path) -> GaussianBuffer:
     )
 
 
+def previous_metrics(path: Path) -> dict:
+    """The run's `metrics.json` as written (empty when there is none).
+
+    Raises:
+        UserError: the file is damaged (truncated, not JSON, not an object): eval would drop
+            what it cannot recompute (timings, counters, `no_post`), so it leaves the file be.
+    """
+    if not path.is_file():
+        return {}
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        problem = f"unreadable ({e})"
+    else:
+        if isinstance(old, dict):
+            return old
+        problem = f"holds a JSON {type(old).__name__}, not an object"
+    raise UserError(
+        f"{path}: {problem}; eval keeps from it what it cannot recompute (fps, timings, "
+        "counters, no_post): restore it, or move it away to write the recomputed metrics alone"
+    )
+
+
 def main(args: argparse.Namespace) -> int:
     run = Path(args.run_dir)
     for name in ("config.yaml", "map.ply"):
         if not (run / name).is_file():
             raise UserError(f"{run / name}: missing; is {run} a finished run directory?")
+    old = previous_metrics(run / "metrics.json")
     cfg = load_config(run / "config.yaml")
     dataset = open_dataset(cfg)
     cfg = resolve_camera(cfg, dataset)
     n = len(dataset)
-    old = {}
-    if (run / "metrics.json").is_file():
-        try:
-            old = json.loads((run / "metrics.json").read_text())
-        except json.JSONDecodeError:
-            old = {}
 
     traj = run / "trajectory.txt"
     if traj.is_file():

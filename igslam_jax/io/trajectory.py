@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from igslam_jax.errors import UserError, where
+from igslam_jax.errors import UserError, warn, where
 from igslam_jax.io.atomic import write_text_atomic
 from igslam_jax.io.text_rows import content_lines, parse_floats
 
@@ -116,6 +116,46 @@ def _parse_rows(
     return linenos, np.asarray(rows, dtype=np.float64)
 
 
+def timestamp_warnings(
+    path: str | os.PathLike, linenos: list[int], t: np.ndarray, unit: str = "s"
+) -> list[str]:
+    """Warning lines for timestamps that repeat or go back in time, naming the first line of
+    each kind (a nearest-time association of such a file silently picks one of the poses).
+
+    Args:
+        path: the file, for the messages.
+        linenos: (N,) 1-based line of each row.
+        t: (N,) timestamps of the rows, in file order.
+        unit: the timestamps' unit, for the messages.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    digits = 0 if unit == "ns" else 6
+
+    def show(x: float) -> str:
+        return f"{x:.{digits}f} {unit}"
+
+    out = []
+    _, first, counts = np.unique(t, return_index=True, return_counts=True)
+    dup = np.setdiff1d(np.arange(len(t)), first)  # rows whose time an earlier row has
+    if dup.size:
+        i = int(dup[0])
+        j = int(np.flatnonzero(t == t[i])[0])
+        out.append(
+            f"{where(path, linenos[i])}: duplicate timestamp {show(t[i])} (as on line "
+            f"{linenos[j]}; {int(np.sum(counts > 1))} repeated time(s) in the file); poses are "
+            "associated by nearest time, which takes one of them"
+        )
+    back = np.flatnonzero(np.diff(t) < 0)
+    if back.size:
+        i = int(back[0]) + 1
+        out.append(
+            f"{where(path, linenos[i])}: timestamp {show(t[i])} is earlier than line "
+            f"{linenos[i - 1]}'s ({show(t[i - 1])}); the file is out of order "
+            f"({back.size} place(s))"
+        )
+    return out
+
+
 def _check_quats(path: str | os.PathLike, linenos: list[int], q: np.ndarray) -> None:
     norms = np.linalg.norm(q, axis=-1)
     bad = np.flatnonzero(norms < _MIN_QUAT_NORM)
@@ -133,10 +173,13 @@ def read_tum_trajectory(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray
         timestamps (N,) float64 seconds and c2w (N, 4, 4) float64.
 
     Raises:
-        UserError: missing file, or a malformed line (named as `path:line`).
+        UserError: missing file, or a malformed line (named as `path:line`). Repeated or
+            decreasing timestamps are warned about (`timestamp_warnings`), not refused.
     """
     linenos, a = _parse_rows(path, None, 8, "TUM trajectory")
     _check_quats(path, linenos, a[:, 4:8])
+    for message in timestamp_warnings(path, linenos, a[:, 0]):
+        warn(message)
     return a[:, 0].copy(), _poses(a[:, 1:4], a[:, 4:8])
 
 
@@ -180,4 +223,6 @@ def read_euroc_groundtruth(path: str | os.PathLike) -> tuple[np.ndarray, np.ndar
     linenos, a = _parse_rows(path, ",", _EUROC_COLUMNS, "EuRoC ground-truth")
     q_wxyz = a[:, 4:8]
     _check_quats(path, linenos, q_wxyz)
+    for message in timestamp_warnings(path, linenos, a[:, 0], unit="ns"):
+        warn(message)
     return a[:, 0] / 1e9, _poses(a[:, 1:4], q_wxyz[:, [1, 2, 3, 0]])

@@ -108,3 +108,28 @@ def test_euroc_malformed_line(tmp_path):
     t, T = read_euroc_groundtruth(path)
     assert t[0] == pytest.approx(1403715273.262142976)
     np.testing.assert_allclose(T[0], np.eye(4))
+
+
+@pytest.mark.parametrize(
+    "stamps, expect",
+    [
+        ([1.0, 2.0, 3.0, 4.0], []),
+        ([1.0, 2.0, 2.0, 3.0], ["gt.txt:6: duplicate timestamp 2.000000 s (as on line 5;"]),
+        ([1.0, 3.0, 2.0, 4.0], ["gt.txt:6: timestamp 2.000000 s is earlier than line 5's"]),
+        ([2.0, 1.0, 2.0, 3.0], ["gt.txt:6: duplicate", "gt.txt:5: timestamp 1.000000 s"]),
+    ],
+)
+def test_repeated_and_decreasing_timestamps_are_warned_naming_the_line(
+    tmp_path, capsys, stamps, expect
+):
+    """A duplicate or an out-of-order timestamp changes what the nearest-time association
+    picks: reading the file warns, naming the first such line, and still returns every row."""
+    path = tmp_path / "gt.txt"
+    rows = [f"{t} {i} 0 0 0 0 0 1" for i, t in enumerate(stamps)]
+    path.write_text("# a\n# b\n# c\n" + "\n".join(rows) + "\n")
+    t, _ = read_tum_trajectory(path)
+    np.testing.assert_array_equal(t, stamps)
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == len(expect)
+    for line, start in zip(lines, expect, strict=True):
+        assert line.startswith("warning: ") and start in line, line
