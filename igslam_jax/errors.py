@@ -22,6 +22,14 @@ def where(path: object, line: int | None = None) -> str:
     return f"{path}:{line}" if line is not None else f"{path}"
 
 
+def brief(error: BaseException, limit: int = 160) -> str:
+    """A library's exception in a few words for a one-line message: its type and the first
+    line of its text, at most `limit` characters."""
+    lines = [ln.strip() for ln in str(error).splitlines() if ln.strip()]
+    text = f"{type(error).__name__}: {lines[0]}" if lines else type(error).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def warn(message: str) -> None:
     """Print ``warning: <message>`` (one line naming the file or key) to stderr."""
     print(f"warning: {message}", file=sys.stderr, flush=True)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as onp
 from plyfile import PlyData, PlyElement, PlyParseError
 
-from igslam_jax.errors import UserError
+from igslam_jax.errors import UserError, brief
 from igslam_jax.io.atomic import write_bytes_atomic
 
 SH_C0 = 0.28209479177387814
@@ -77,4 +77,4 @@ def read_ply(path: str | Path) -> dict[str, onp.ndarray]:
             "quats": get("rot_0", "rot_1", "rot_2", "rot_3"),
         }
     except (OSError, KeyError, ValueError, PlyParseError) as e:
-        raise UserError(f"{path}: not a readable 3DGS PLY ({e})") from None
+        raise UserError(f"{path}: not a readable 3DGS PLY ({brief(e)})") from None

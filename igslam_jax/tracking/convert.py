@@ -24,7 +24,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from igslam_jax.errors import UserError
+from igslam_jax.errors import UserError, brief
 from igslam_jax.tracking.network import Params, param_shapes
 
 PREFIX = "module."
@@ -199,7 +199,7 @@ def read_torch_state_dict(path: str | os.PathLike) -> dict[str, np.ndarray]:
                 try:
                     obj = _TorchZipUnpickler(f, archive, root, str(path)).load()
                 except (pickle.UnpicklingError, KeyError, ValueError, EOFError) as e:
-                    raise UserError(f"{path}: corrupt PyTorch checkpoint ({e})") from None
+                    raise UserError(f"{path}: corrupt PyTorch checkpoint ({brief(e)})") from None
     else:
         try:
             import torch
@@ -210,7 +210,7 @@ def read_torch_state_dict(path: str | os.PathLike) -> dict[str, np.ndarray]:
         try:
             obj = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as e:  # torch raises many types for unreadable files
-            raise UserError(f"{path}: cannot read checkpoint ({type(e).__name__}: {e})") from None
+            raise UserError(f"{path}: cannot read checkpoint ({brief(e)})") from None
     if not isinstance(obj, Mapping):
         raise UserError(f"{path}: checkpoint holds a {type(obj).__name__}, expected a state dict")
     return {str(k): _to_numpy(v, f"{path}: {k}") for k, v in obj.items()}
@@ -244,7 +244,7 @@ def load_params(directory: str | os.PathLike) -> Params:
     try:
         restored = ocp.PyTreeCheckpointer().restore(directory)
     except Exception as e:  # orbax raises many types for unreadable checkpoints
-        raise UserError(f"{directory}: cannot read checkpoint ({type(e).__name__}: {e})") from None
+        raise UserError(f"{directory}: cannot read checkpoint ({brief(e)})") from None
     check_params(restored, str(directory))
     return jax.tree.map(lambda a: np.asarray(a, np.float32), restored)
 
