@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -218,18 +217,19 @@ def test_unreadable_frame_is_skipped_with_a_warning(capsys):
 
 
 def test_ctrl_c_while_the_first_step_compiles_exits_130_and_resumes(runs, tmp_path):
-    """SIGINT to a real `igslam run` process while its first step compiles: it stops after
-    that step (exit code 130, no abort, no traceback), and `--resume` then ends with exactly
-    the uninterrupted run's trajectory."""
+    """SIGINT to a real `igslam run` process while its first step is being compiled (traced,
+    lowered and compiled, or read from the suite's compilation cache, while the precompile
+    thread builds the finish programs: it aborted with SIGABRT there): it stops after that step
+    (exit code 130, no abort, no traceback), and `--resume` then ends with exactly the
+    uninterrupted run's trajectory."""
     out = tmp_path / "cut"
-    env = dict(os.environ, IGSLAM_JAX_CACHE="")  # no disk cache: the step really compiles
     cmd = [sys.executable, "-m", "igslam_jax.cli", *_args(out)]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
     try:
         while not (out / "config.yaml").exists():  # written right before the first step
             assert proc.poll() is None, proc.communicate()[1]
-            time.sleep(0.1)
-        time.sleep(1.0)  # tracing and compiling take tens of seconds
+            time.sleep(0.05)
+        time.sleep(0.5)  # inside the first step: tracing alone takes seconds
         proc.send_signal(signal.SIGINT)
         err = proc.communicate(timeout=600)[1]
     finally:

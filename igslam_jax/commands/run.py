@@ -46,8 +46,9 @@ from igslam_jax.commands.frames import SafeFrames, first_readable
 from igslam_jax.commands.interrupt import DeferredInterrupt
 from igslam_jax.config import config_to_dict, load_config
 from igslam_jax.data.registry import open_dataset, resolve_camera
-from igslam_jax.errors import UserError
+from igslam_jax.errors import UserError, warn
 from igslam_jax.evaluation import metrics_json, split_overflow, write_plots
+from igslam_jax.io.atomic import os_reason
 from igslam_jax.io.checkpoint import (
     CheckpointDamaged,
     CheckpointMissing,
@@ -156,12 +157,16 @@ def _resumed(saved: SavedCheckpoint, template, out: Path):
     state = restore_checkpoint(saved, template)
     if saved.note:
         ckpt = out / CHECKPOINT
-        if ckpt.exists():
-            ckpt.replace(out / DAMAGED)
-        print(
-            f"warning: {saved.note}; resuming from the previous checkpoint {saved.path} "
-            f"(frame {saved.meta['next_frame']})",
-            file=sys.stderr,
+        try:
+            if ckpt.exists():
+                ckpt.replace(out / DAMAGED)
+        except OSError as e:
+            raise UserError(
+                f"{ckpt}: cannot move the damaged checkpoint aside ({os_reason(e)})"
+            ) from None
+        warn(
+            f"{saved.note}; resuming from the previous checkpoint {saved.path} "
+            f"(frame {saved.meta['next_frame']})"
         )
     return state
 

@@ -262,7 +262,14 @@ def refuse_writes(rel: str) -> Callable[[object, Path], None]:
 
 def ctrl_c_in_first_step(mp, ws: Path) -> None:
     """Patch: the first step receives SIGINT while it runs (as while it compiles)."""
+    import threading
+
+    import pytest
+
     from igslam_jax import slam
+
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signal handlers are set in the main thread only")
 
     def make_step():
         def step(state, frame):
@@ -379,6 +386,11 @@ def _dataset_rows() -> list[Row]:
             (symlink_loop("tum/rgb/1.033333.png"),), says="1.033333.png: cannot read image"),
         Row("tum/zero-byte depth png", inspect("tum"), TUM, (zero_bytes(TUM_DEPTH, 2),),
             says="depth/1.066667.png: cannot read depth image"),
+        Row("tum/zero-byte depth png (run keeps the frame)", run(), TUM,
+            (zero_bytes(TUM_DEPTH, 0),), code=COMPILES, changes=("out/config.yaml",),
+            says="warning: frame 0 has no ground-truth depth: "),
+        Row("tum/depth.txt comments only", inspect("tum"), TUM,
+            (put("tum/depth.txt", "# depth maps\n"),), says="depth.txt: no depth images listed"),
         Row("tum/missing depth png", inspect("tum"), TUM, (remove("tum/depth/1.100000.png"),),
             says="depth/1.100000.png: cannot read depth image"),
         Row("tum/empty rgb folder (inspect)", inspect("tum"), TUM, (empty_folder(TUM_RGB),),
@@ -553,6 +565,8 @@ def _run_dir_rows() -> list[Row]:
             says="run: output directory exists; pass --resume"),
         Row("out/--out is a file", run(out="cam.yaml"), TUM,
             says="cam.yaml: exists and is not a directory"),
+        Row("out/--out below a file", run(out="cam.yaml/run"), TUM,
+            says="cam.yaml/run: cannot create the output directory (Not a directory)"),
         Row("out/--resume of nothing", run("tum", "--resume"), TUM,
             says="out: nothing to resume (directory does not exist)"),
         Row("out/--resume of a failed start", ("run", "--out", "{ws}/left", "--resume"),
@@ -617,6 +631,9 @@ def _checkpoint_rows() -> list[Row]:
             says="resuming from the previous checkpoint",
             changes=(CKPT, "resume/checkpoint.damaged.npz"),
             check=present("resume/checkpoint.damaged.npz")),
+        Row("checkpoint/run folder's config damaged", RESUME, RESUME_USES,
+            (put("resume/config.yaml", "tracking: {kf_max: many}\n"),),
+            says="config key 'tracking.kf_max': expected an integer"),
         Row("checkpoint/none in a finished run", ("run", "--out", "{ws}/run", "--resume"),
             (*TUM, "run"), says=f"no checkpoint to resume from; {AFRESH}"),
     ]  # fmt: skip
@@ -648,6 +665,8 @@ def _eval_rows() -> list[Row]:
             says="map.ply: not a readable 3DGS PLY"),
         Row("eval/map.ply zero bytes", EVAL, ev, (put("run/map.ply", b""),),
             says="map.ply: not a readable 3DGS PLY"),
+        Row("eval/the run's dataset is gone", EVAL, ("run",),
+            (replace("run/config.yaml", "/tum\n", "/gone\n"),), says="gone: TUM sequence folder"),
         Row("eval/config.yaml invalid YAML", EVAL, ev, (put("run/config.yaml", "data: [\n"),),
             says="config.yaml:2: invalid YAML"),
         Row("eval/config.yaml out of range", EVAL, ev,
