@@ -1,7 +1,8 @@
 """The bad-input harness: no traceback ever reaches a user.
 
 Every row of `bad_input_rows.ROWS` (a mutation of a tiny dataset of each layout, a config, a
-run directory, a checkpoint or a trajectory) runs its `igslam` command line in this process
+run directory, a checkpoint or a trajectory, built from `bad_input_parts`) runs its `igslam`
+command line in this process
 (`cli.main`, stdout and stderr captured) on a copy of the clean inputs of `bad_input_data`, and
 the test asserts:
 
