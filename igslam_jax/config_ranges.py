@@ -75,6 +75,7 @@ RANGES: dict[str, Bound] = {
     "tracking.iters1": AT_LEAST_1,
     "tracking.iters2": NONNEGATIVE,
     "tracking.ba_iters": AT_LEAST_1,
+    "tracking.init_ba_iters": AT_LEAST_1,
     "tracking.backend_thresh": POSITIVE,
     "tracking.backend_radius": NONNEGATIVE,
     "tracking.backend_nms": NONNEGATIVE,
