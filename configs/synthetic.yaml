@@ -4,8 +4,11 @@ data:
   dataset: synthetic
   synthetic:
     seed: 0
-    num_frames: 100
-    fps: 30.0
+    # The camera replays 5 s of the real handheld TUM fr1_xyz ground truth (shipped with the
+    # package) at its real speed and 30 Hz; `trajectory: ""` gives the scene's own slow rig.
+    trajectory: fr1_xyz
+    trajectory_start: 0.0
+    num_frames: 150
 camera:
   H: 120
   W: 160
@@ -43,7 +46,9 @@ mapping:
   # - mask_kernel 8: the covariance mask's 32 px filters are sized for 640-wide images; at 160 x
   #   120 they kept 0-40 % of each keyframe's pixels in `igslam run` (PSNR 18.1 dB), 8 keeps
   #   30-80 % (30.6 dB; ATE equal).
-  g_max: 16384
+  # The fr1_xyz path sees more of the room than the map reaches in 16384 slots (4.1k insertions
+  # dropped in `igslam run`), hence 24576.
+  g_max: 24576
   mask_kernel: 8
   k_tile: 256
   pyramid_scales: [1.0]
@@ -57,7 +62,8 @@ mapping:
   iters_per_level: 4
   post_process_iters: 800
 tracking:
-  # ~25-30 keyframes for 100 frames; global BA over 48 slots ((radius + 2)·2·48 edges) is cheap
+  # ~10 keyframes for the 150 frames (up to ~30 on the slow rig at lowered thresholds); global BA
+  # over 48 slots ((radius + 2)·2·48 edges) is cheap
   kf_max: 48
   global_e_max: 288
   # 2-core CPU budget: the window holds ~40 active edges (the operator runs on max_factors
@@ -66,11 +72,6 @@ tracking:
   max_factors: 48
   global_iters: 4
 hyper:
-  # The built-in rig is a slow camera: its whole 100-frame path moves the image by only ~13
-  # official-grid px (0.06-0.26 px per frame), so the official 4.0 would keep the first frame
-  # only. 0.32 inserts a keyframe every 2-4 frames; the redundancy test (0.48) removes the
-  # closest ones. (Thresholds are in pixels of the 64x48 grid of a 512x384 image.)
-  motion_thresh: 0.32
-  keyframe_thresh: 0.48
+  # The official tracking values of base.yaml, as for any real sequence of this size.
   # mapping: 2e-3 instead of 6e-3 (see the mapping block: limits the growth in post-processing)
   lr_scales: 2.0e-3

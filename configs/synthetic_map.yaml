@@ -6,7 +6,13 @@
 #   Gaussians on depth edges wherever the map's depth is off by > 10 %, and the map fills up;
 # - inserting only where the depth is off by > 20 % (uncovered_depth 0.2) keeps that in check,
 #   with room for the larger map (g_max 24576).
+# - the scene's own slow rig (100 frames), not the real fr1_xyz path of `igslam run`: these
+#   values and the figures in docs/benchmarks.md were measured on it.
 inherit_from: synthetic.yaml
+data:
+  synthetic:
+    trajectory: ""
+    num_frames: 100
 mapping:
   g_max: 24576
   uncovered_depth: 0.2

@@ -415,7 +415,7 @@ def _eval_rows() -> list[Row]:
         Row("eval/config.yaml invalid YAML", EVAL, ev, (put("run/config.yaml", "data: [\n"),),
             says="config.yaml:2: invalid YAML"),
         Row("eval/config.yaml out of range", EVAL, ev,
-            (replace("run/config.yaml", "  g_max: 16384\n", "  g_max: 0\n"),),
+            (replace("run/config.yaml", "  g_max: 24576\n", "  g_max: 0\n"),),
             says="config key 'mapping.g_max'"),
     ]  # fmt: skip
 

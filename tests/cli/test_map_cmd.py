@@ -22,7 +22,7 @@ from igslam_jax.io.rundir import METRIC_KEYS
 TINY = [
     "camera.H=48", "camera.W=64", "camera.fx=48", "camera.fy=48", "camera.cx=31.5",
     "camera.cy=23.5", "camera.H_out=48", "camera.W_out=64",
-    "data.synthetic.num_frames=12", "data.synthetic.fps=6",
+    "data.synthetic.trajectory=", "data.synthetic.num_frames=12", "data.synthetic.fps=6",
     "mapping.g_max=3000", "mapping.iters_per_level=3", "mapping.window_size=3",
     "mapping.post_process_iters=30", "mapping.k_tile=64", "mapping.mask_kernel=8",
     *OFFICIAL_INSERTION,

@@ -35,7 +35,8 @@ W_SMALL, H_SMALL = 80, 60
 
 
 def _cfg(*overrides: str):
-    return load_config(None, list(overrides))
+    """The built-in scene on its own rig (the tests below compare with `scene.rig`)."""
+    return load_config(None, ["data.synthetic.trajectory=", *overrides])
 
 
 def _rays(c2w, intrinsics, width, height):
@@ -409,6 +410,7 @@ def test_round_trip_through_reader(tmp_path, fmt, fps):
     cfg = _small_cfg(
         "camera.H_out=48",
         "camera.W_out=64",
+        "data.synthetic.trajectory=",  # the rig: its frame rate is data.synthetic.fps
         "data.synthetic.num_frames=5",
         f"data.synthetic.fps={fps}",
     )

@@ -112,7 +112,8 @@ def _expected(path, times):
 
 
 def _syn(*overrides: str):
-    return load_config(None, [*SMALL, *overrides])
+    """Small frames of the built-in scene; its own rig unless a trajectory is given."""
+    return load_config(None, [*SMALL, "data.synthetic.trajectory=", *overrides])
 
 
 @pytest.mark.parametrize("kind", ["tum", "euroc"])

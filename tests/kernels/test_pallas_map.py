@@ -17,7 +17,7 @@ from igslam_jax import cli
 TINY = [
     "camera.H=24", "camera.W=32", "camera.fx=24", "camera.fy=24", "camera.cx=15.5",
     "camera.cy=11.5", "camera.H_out=24", "camera.W_out=32",
-    "data.synthetic.num_frames=6", "data.synthetic.fps=3",
+    "data.synthetic.trajectory=", "data.synthetic.num_frames=6", "data.synthetic.fps=3",
     "mapping.g_max=2048", "mapping.iters_per_level=1", "mapping.window_size=2",
     "mapping.post_process_iters=3", "mapping.mask_kernel=4",
 ]  # fmt: skip

@@ -44,7 +44,10 @@ def test_bracket_matches_searchsorted(frames):
 
 
 def test_fill_frame_refines_interpolated_pose():
-    cfg = load_config(None, ["data.synthetic.num_frames=40", "data.synthetic.fps=10"])
+    cfg = load_config(
+        None,
+        ["data.synthetic.trajectory=", "data.synthetic.num_frames=40", "data.synthetic.fps=10"],
+    )
     ds = SyntheticDataset(cfg)
     a, b, t = 0, 12, 4
     gt = lie.pose_from_c2w_matrix(jnp.asarray(ds.gt_poses, jnp.float32))

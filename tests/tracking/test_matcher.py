@@ -28,7 +28,8 @@ GRID = 8
 
 @pytest.fixture(scope="module")
 def frames():
-    ds = SyntheticDataset(load_config(None, ["data.synthetic.num_frames=40"]))
+    cfg = load_config(None, ["data.synthetic.trajectory=", "data.synthetic.num_frames=40"])
+    ds = SyntheticDataset(cfg)
     return ds[10], ds[13]
 
 

@@ -16,7 +16,7 @@ from igslam_jax.tracking import track
 OVERRIDES = [
     "camera.H=48", "camera.W=64", "camera.fx=48", "camera.fy=48", "camera.cx=31.5",
     "camera.cy=23.5", "camera.H_out=48", "camera.W_out=64",
-    "data.synthetic.num_frames=28", "data.synthetic.fps=6",
+    "data.synthetic.trajectory=", "data.synthetic.num_frames=28", "data.synthetic.fps=6",
     "tracking.kf_max=12", "tracking.frontend_window=8", "tracking.warmup=4",
     "tracking.max_factors=24", "tracking.init_iters=2", "tracking.iters1=2", "tracking.iters2=1",
     "tracking.global_every=3", "tracking.global_iters=1", "tracking.global_e_max=48",
