@@ -61,7 +61,13 @@ def ablation_parser(doc: str) -> argparse.ArgumentParser:
     """The arguments every ablation takes: --config, --set, --frames, --kf-every."""
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--config", default=None)
-    ap.add_argument("--set", action="append", default=[], help="config override key=value")
+    # the scene's own rig unless --set data.synthetic.trajectory=... (measured on it)
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=["data.synthetic.trajectory="],
+        help="config override key=value",
+    )
     ap.add_argument("--frames", type=int, default=0, help="use the first N frames (0 = all)")
     ap.add_argument("--kf-every", type=int, default=4)
     return ap

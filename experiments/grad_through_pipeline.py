@@ -42,8 +42,8 @@ COLUMNS = [
 
 TINY = [
     "camera.H=24", "camera.W=32", "camera.fx=24", "camera.fy=24", "camera.cx=15.5",
-    "camera.cy=11.5", "camera.H_out=24", "camera.W_out=32", "data.synthetic.num_frames=12",
-    "data.synthetic.fps=6", "mapping.g_max=600", "mapping.iters_per_level=2",
+    "camera.cy=11.5", "camera.H_out=24", "camera.W_out=32", "data.synthetic.trajectory=",
+    "data.synthetic.num_frames=12", "data.synthetic.fps=6", "mapping.g_max=600", "mapping.iters_per_level=2",
     "mapping.pyramid_scales=[1.0]", "mapping.k_tile=64", "mapping.mask_kernel=8",
     "mapping.window_size=3",
 ]  # fmt: skip
