@@ -36,6 +36,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "igslam_jax.commands.eval",
         "recompute the metrics of a finished run directory",
     ),
+    "view": (
+        "igslam_jax.commands.view",
+        "serve a web page of a finished run: splats, trajectories, keyframes, metrics",
+    ),
     "synth": (
         "igslam_jax.commands.synth",
         "write the built-in synthetic scene in a dataset layout",

@@ -1,6 +1,6 @@
 """`igslam run` on a tiny synthetic setting: the run directory (trajectory, keyframes, PLY,
 renders, plots, metrics), Ctrl-C mid-run leaves a checkpoint and `--resume` ends with exactly
-the trajectory and metrics of an uninterrupted run; the TUM and Replica layouts written by
+the trajectory and metrics of an uninterrupted run (which serves the live `--viewer` page); the TUM and Replica layouts written by
 `igslam synth` run end to end with the shipped dataset configs; a run whose tracking never
 initialises says so; an existing --out is refused; an unreadable frame is skipped with a warning
 naming it."""
@@ -43,7 +43,7 @@ def _args(out, *extra, sets=SETS):
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("run")
     full = root / "full"
-    assert cli.main(_args(full)) == 0
+    assert cli.main(_args(full, "--viewer", "--port", "0")) == 0  # the live page changes nothing
 
     cut = root / "cut"
     orig = run_cmd.SafeFrames.track_input

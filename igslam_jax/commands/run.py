@@ -66,6 +66,7 @@ from igslam_jax.io.rundir import (
     write_metrics,
 )
 from igslam_jax.io.trajectory import write_tum_trajectory
+from igslam_jax.viewer.live import add_viewer_arguments, start_live_viewer
 
 CHECKPOINT = "checkpoint.npz"
 DAMAGED = "checkpoint.damaged.npz"  # a damaged newest checkpoint, moved aside on resuming
@@ -77,6 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--resume", action="store_true", help="continue the run in --out from its checkpoint"
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_viewer_arguments(parser)
 
 
 class Precompile:
@@ -186,6 +188,7 @@ def main(args: argparse.Namespace) -> int:
     state = slam.init_state(cfg, cfg.hyper.to_hyper(), frames[0], params=params)
     start, elapsed = 0, 0.0
     ckpt = out / CHECKPOINT
+    viewer = start_live_viewer(args, cfg, dataset)  # None without --viewer
     if saved is not None:
         state = _resumed(saved, state, out)
         start, elapsed = int(saved.meta["next_frame"]), float(saved.meta.get("elapsed_s", 0.0))
@@ -214,6 +217,8 @@ def main(args: argparse.Namespace) -> int:
         try:
             for i in range(start, n):
                 state, step_out = step(state, frames.track_input(i, t0))
+                if viewer is not None:
+                    viewer.update(state, step_out, i)
                 if i == start:
                     jax.block_until_ready(step_out)
                     t_first = time.perf_counter() - t_run  # mostly the compilation
