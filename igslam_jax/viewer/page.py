@@ -141,7 +141,7 @@ class Page:
             return
         x = onp.asarray([r["frame"] for r in rows], onp.float64)
         data, series = [x], [viser.uplot.Series(label="frame")]
-        axes = [viser.uplot.Axis()]
+        axes = [viser.uplot.Axis(label="frame")]
         for key, label, color, side in (
             ("psnr", "PSNR [dB]", "#1f77b4", 3),
             ("depth_l1_cm", "depth L1 [cm]", "#d62728", 1),
@@ -158,7 +158,7 @@ class Page:
         with self.server.gui.add_folder("Per frame"):
             self._plot = self.server.gui.add_uplot(
                 tuple(data), tuple(series), axes=tuple(axes), title="evaluation frames",
-                aspect=1.6,
+                scales={"x": viser.uplot.Scale(time=False)}, aspect=1.6,
             )  # fmt: skip
 
     def show_map(self, splats: Splats) -> None:
