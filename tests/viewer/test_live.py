@@ -1,6 +1,7 @@
 """`igslam run --viewer`'s hook on a stand-in of the loop's state: the page follows the
 keyframe buffer (added, moved, dropped keyframes), sends the map every N keyframes only, and a
-failing viewer warns once and leaves the run alone. The real loop runs it in test_run_cmd."""
+failing viewer warns once and leaves the run alone; without viser, `--viewer` is refused in
+one line. The real loop runs the hook in test_run_cmd."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ import numpy as onp
 import pytest
 import viser_client
 from conftest import random_gaussians
+from slam_tiny import TINY
 
+from igslam_jax import cli
 from igslam_jax.io.trajectory import matrix_to_quat_xyzw
 from igslam_jax.viewer.live import LiveViewer, c2w_from_poses
 from igslam_jax.viewer.scene import Camera
@@ -105,3 +108,12 @@ def test_a_failing_viewer_warns_once(live, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["warning: viewer stopped (ConnectionError: browser went away); the run goes on"]
     assert viewer.page is None
+
+
+def test_run_viewer_without_viser_says_how_to_install(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr("importlib.util.find_spec", lambda name, *a: None)
+    sets = [a for k in [*TINY, "data.max_frames=5"] for a in ("--set", k)]
+    code = cli.main(["run", "--out", str(tmp_path / "run"), "--viewer", *sets])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and 'pip install -e ".[viewer]"' in err[0], err
+    assert not (tmp_path / "run").exists()  # refused before the run directory is made
