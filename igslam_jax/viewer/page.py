@@ -34,7 +34,7 @@ GROUND_TRUTH_RGB = (214, 39, 40)
 KEYFRAME_RGB = (40, 40, 40)
 SELECTED_RGB = (255, 127, 14)
 LINE_PIXELS = 2.0
-FRUSTUM_FRACTION = 0.04  # frustum depth as a fraction of the scene's size
+FRUSTUM_FRACTION = 0.025  # frustum depth as a fraction of the scene's size
 SHOW = ("input frame", "rendered map")
 
 # the panel's table: metrics.json keys and how they read
