@@ -1,5 +1,6 @@
 """`igslam run --viewer`'s hook on a stand-in of the loop's state: the page follows the
-keyframe buffer (added, moved, dropped keyframes), sends the map every N keyframes only, and a
+keyframe buffer (added, moved, dropped keyframes; each check is a browser that connects and
+leaves, and the updates after it left go on), sends the map every N keyframes only, and a
 failing viewer warns once and leaves the run alone; without viser, `--viewer` is refused in
 one line. The real loop runs the hook in test_run_cmd."""
 
@@ -30,23 +31,24 @@ def _poses(c2w: onp.ndarray) -> onp.ndarray:
     return onp.concatenate([q[:, [3, 0, 1, 2]], w2c[:, :3, 3]], axis=1)
 
 
-def _c2w(frames) -> onp.ndarray:
-    """A camera moving along x and turning about y, one pose per stream index."""
+def _c2w(frames, lift=0.0) -> onp.ndarray:
+    """A camera moving along x and turning about y, one pose per stream index (`lift` m higher
+    in z, as bundle adjustment might move them)."""
     out = []
     for f in frames:
         a = 0.05 * f
         m = onp.eye(4)
         m[:3, :3] = [[onp.cos(a), 0, onp.sin(a)], [0, 1, 0], [-onp.sin(a), 0, onp.cos(a)]]
-        m[:3, 3] = [0.1 * f, 0.02 * f * f / 10, 0.0]
+        m[:3, 3] = [0.1 * f, 0.02 * f * f / 10, lift]
         out.append(m)
     return onp.asarray(out)
 
 
-def _state(frames, num_g):
+def _state(frames, num_g, lift=0.0):
     """The fields of `SlamState` the hook reads, for keyframes at stream indices `frames`."""
     k = len(frames)
     poses = onp.tile([1.0, 0, 0, 0, 0, 0, 0], (KF_MAX, 1))
-    poses[:k] = _poses(_c2w(frames))
+    poses[:k] = _poses(_c2w(frames, lift))
     frame = onp.full(KF_MAX, -1, onp.int32)
     frame[:k] = frames
     g = random_gaussians(G_MAX)
@@ -83,9 +85,13 @@ def test_page_follows_the_keyframes(live):
     nodes = viser_client.scene(port)
     assert _frusta(nodes) == [0, 4, 9, 13] and viser_client.splat_count(nodes["/map"]) == 100
 
-    viewer.update(*_state([0, 9, 13, 17, 20], 180), frame=20)  # frame 4 dropped, 2 more: map
+    # frame 4 dropped, 2 more (the map is sent again), and every keyframe moved up by 0.5 m
+    viewer.update(*_state([0, 9, 13, 17, 20], 180, lift=0.5), frame=20)
     nodes = viser_client.scene(port)
     assert _frusta(nodes) == [0, 9, 13, 17, 20] and viser_client.splat_count(nodes["/map"]) == 180
+    onp.testing.assert_allclose(
+        nodes["/keyframes/frame000013"]["position"], _c2w([13], 0.5)[0, :3, 3]
+    )
     gt = viser_client.segments(nodes["/trajectory/ground_truth"])
     # the stand-in's ground truth is the estimate itself: aligned, it lies on it
     onp.testing.assert_allclose(gt, viser_client.segments(nodes["/trajectory/estimate"]), atol=1e-5)

@@ -1,5 +1,6 @@
 """`igslam view`: a real process serving a small finished run, read back by a websocket client
-that speaks viser's protocol (what a browser receives), and its one-line errors."""
+that speaks viser's protocol (what a browser receives and sends: a click on a keyframe, the
+toggle), a run whose dataset is gone, and the command's one-line errors."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from plyfile import PlyData
 
 from igslam_jax import cli
 from igslam_jax.io.trajectory import read_tum_trajectory
+from igslam_jax.viewer.run_dir import load_run
 
 
 @pytest.fixture(scope="module")
@@ -139,3 +141,17 @@ def test_click_a_keyframe_then_toggle(served, run_dir):
         f"Keyframe at frame {frame}: the map from its pose."
     )
     assert _updates(toggled, image, "_data")[-1] != _updates(clicked, image, "_data")[-1]
+
+
+def test_run_whose_dataset_is_gone(run_dir, tmp_path, capsys):
+    """The run's own files are shown; the ground truth and thumbnails are left out, warned."""
+    moved = shutil.copytree(run_dir, tmp_path / "run")
+    config = (moved / "config.yaml").read_text()
+    gone = tmp_path / "gone"
+    config = config.replace("dataset: synthetic\n  path: ''", f"dataset: tum\n  path: {gone}")
+    (moved / "config.yaml").write_text(config)
+    run = load_run(moved)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("warning: dataset of") and str(gone) in err[0]
+    assert run.ground_truth is None and all(k.image is None for k in run.keyframes)
+    assert len(run.keyframes) == len(KEYFRAMES) and run.estimate.shape == (NUM_FRAMES, 3)

@@ -84,11 +84,14 @@ def interact(port: int, steps, timeout: float = 60.0) -> list[list[dict]]:
 
 def scene(port: int, timeout: float = 30.0) -> dict[str, dict]:
     """The scene nodes a browser connecting to `port` now receives: name -> message (the last
-    one of that name; a node removed in the replay is left out)."""
+    one of that name, with "position" set from the last `SetPositionMessage`; a node removed in
+    the replay is left out)."""
     nodes: dict[str, dict] = {}
     for m in interact(port, [], timeout)[0]:
         if m["type"] == "RemoveSceneNodeMessage":
             nodes.pop(m["name"], None)
+        elif m["type"] == "SetPositionMessage" and m["name"] in nodes:
+            nodes[m["name"]]["position"] = m["position"]
         elif "name" in m and "props" in m:
             nodes[m["name"]] = m
     return nodes
