@@ -11,8 +11,8 @@ from types import SimpleNamespace
 import numpy as onp
 import pytest
 import viser_client
-from conftest import random_gaussians
 from slam_tiny import TINY
+from viewer_run import random_gaussians
 
 from igslam_jax import cli
 from igslam_jax.io.trajectory import matrix_to_quat_xyzw

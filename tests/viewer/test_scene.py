@@ -4,8 +4,8 @@ ground truth brought into the map frame, polylines across unknown poses, thumbna
 from __future__ import annotations
 
 import numpy as onp
-from conftest import SCALE, SIM3, estimate_from_ground_truth, random_gaussians
 from scipy.spatial.transform import Rotation
+from viewer_run import SCALE, SIM3, estimate_from_ground_truth, random_gaussians
 
 from igslam_jax.viewer.page import metrics_markdown, polyline
 from igslam_jax.viewer.scene import ground_truth_in_map, splats, thumbnail, valid_gaussians

@@ -13,8 +13,8 @@ import sys
 import numpy as onp
 import pytest
 import viser_client
-from conftest import KEYFRAMES, NUM_FRAMES
 from plyfile import PlyData
+from viewer_run import KEYFRAMES, NUM_FRAMES
 
 from igslam_jax import cli
 from igslam_jax.io.trajectory import read_tum_trajectory
