@@ -2,8 +2,9 @@
 
 Starts `igslam view RUN_DIR --port 0`, loads the page in headless Chromium (Debian's `chromium`
 package) with SwiftShader as its WebGL backend, so no GPU or display is needed, saves the
-screenshot and prints the pixel standard deviation of the 3D view (the part of the window below the
-software-WebGL notice and left of the panel): a blank canvas gives about 0, the map gives tens of grey levels.
+screenshot and prints the grey-level standard deviation of the 3D view (the window below the
+software-WebGL notice and left of the panel): a blank canvas gives 0, a page whose map is a
+single point 3.6 (its frusta and lines), a map tens of grey levels.
 
     python experiments/screenshot_viewer.py RUN_DIR [--out viewer.png] [--chromium PATH]
 

@@ -12,7 +12,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "experiments"))
 import screenshot_viewer  # noqa: E402
 
 CHROMIUM = screenshot_viewer.find_chromium()
-MIN_STD = 10.0  # grey levels; a blank canvas gives 0, the random test map ~60
+MIN_STD = 10.0  # grey levels: 3.6 measured for this page with a one-point map (its frusta and
+# lines alone), 50 with the 300 Gaussians
 
 
 @pytest.mark.skipif(
