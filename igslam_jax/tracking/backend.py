@@ -43,12 +43,13 @@ def global_ba(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
     net = kf.features.net[ii]
     fixed = (jnp.arange(n) < tc.fix_gauge) | ~kf.valid
 
-    def body(carry, _):
+    def body(carry, step):
         poses, disps, damping, target, weight, net = carry
         coords1 = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
         out = operator.update(
             kind, params, kf.features, net, ii, jj, coords1, target, valid,
-            forward_backward=tc.matcher_fb, robust_k=tc.robust_k,
+            jnp.full(valid.shape, step == 0), forward_backward=tc.matcher_fb,
+            robust_k=tc.robust_k,
         )  # fmt: skip
         v4 = valid[:, None, None, None]
         target = jnp.where(v4, coords1 + out.delta, target)
@@ -62,7 +63,7 @@ def global_ba(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
 
     init = (kf.poses, kf.disps, kf.damping, target, weight, net)
     (poses, disps, damping, *_), (ill, upmasks) = jax.lax.scan(
-        body, init, None, length=tc.global_iters
+        body, init, jnp.arange(tc.global_iters)
     )
     run = ~gm["too_few"]
     ok = run & jnp.all(jnp.isfinite(poses)) & jnp.all(jnp.isfinite(disps))

@@ -79,12 +79,13 @@ def fill_frame(
     net = three.net[ii]
     target = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
 
-    def body(carry, _):
+    def body(carry, step):
         poses, net, target = carry
         coords1 = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
         out = operator.update(
             tc.update_operator, params, three, net, ii, jj, coords1, target, valid,
-            forward_backward=tc.matcher_fb, robust_k=tc.robust_k,
+            jnp.full(valid.shape, step == 0), forward_backward=tc.matcher_fb,
+            robust_k=tc.robust_k,
         )  # fmt: skip
         target = coords1 + out.delta
         problem = ba.Problem(
@@ -93,7 +94,7 @@ def fill_frame(
         poses, _, _ = ba.ba(problem, hyper.ba_lm, hyper.ba_ep, iters=tc.ba_iters, motion_only=True)
         return (poses, out.net, target), None
 
-    (poses, _, _), _ = jax.lax.scan(body, (poses, net, target), None, length=tc.filler_iters)
+    (poses, _, _), _ = jax.lax.scan(body, (poses, net, target), jnp.arange(tc.filler_iters))
     pose = poses[2]
     return jnp.where(jnp.all(jnp.isfinite(pose)), pose, pose0)
 

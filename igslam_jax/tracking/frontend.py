@@ -136,7 +136,8 @@ def update(
     coords1 = projective.reproject(poses, disps, kf.intrinsics, li[sel], lj[sel]).coords
     out = operator.update(
         tc.update_operator, params, feats, state.net[sel], li[sel], lj[sel], coords1,
-        e.target[sel], sel_ok, forward_backward=tc.matcher_fb, robust_k=tc.robust_k,
+        e.target[sel], sel_ok, e.age[sel] == 0, forward_backward=tc.matcher_fb,
+        robust_k=tc.robust_k,
     )  # fmt: skip
     target = e.target.at[put].set(coords1 + out.delta, mode="drop")
     weight = e.weight.at[put].set(out.weight, mode="drop")

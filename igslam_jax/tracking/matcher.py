@@ -8,7 +8,10 @@ Default: pyramidal Lucas–Kanade. Translational inverse-compositional LK of a G
 (2r+1)² window around each grid pixel (8u, 8v) of i, zero-mean (robust to brightness offsets),
 coarse to fine over the grayscale pyramid (`matcher_features.pyramid_levels`: down to about
 12 px on the short side, so a start several grid pixels off still converges), starting from
-`coords1`.
+`coords1`. Only an edge's first update (`fresh`: a start from zero motion or from a pose guess)
+runs the coarse levels; later updates start within about a grid pixel of the answer and refine
+over the finest `REFINE_LEVELS` levels, where the windows are small enough not to mix the
+motions of neighbouring surfaces.
 
 Option `search=True` (features with `search_levels > 0`): also a coarse-to-fine correlation
 search on DROID-shaped correlation volumes (`corr.corr_pyramid` / `corr_lookup`) of normalised
@@ -59,6 +62,7 @@ FB_SCALE = 1.0  # forward–backward error (full-res px) of confidence 1/e
 ETA_MIN, ETA_MAX = 1e-3, 1e-2  # damping range (DROID's η = 0.01·softplus(·) is of this size)
 _EPS = 1e-12  # guards divisions by sums of squared intensities (grayscale in [0, 1])
 DET_REG = 1e-6  # LK normal matrix determinant floor, relative to its squared trace
+REFINE_LEVELS = 2  # pyramid levels of LK from a start within ~a grid pixel (not `fresh`)
 EDGE_CHUNK = 8  # edges matched together by `matcher_update_edges`; all-invalid chunks are skipped
 
 
@@ -210,17 +214,20 @@ def _lk(
     dst: jax.Array,
     radius: int,
     iters: int,
+    levels: range,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Coarse-to-fine LK of one edge over all pyramid levels; positions in full-res px.
+    """Coarse-to-fine LK of one edge over the pyramid levels `levels` (static, coarse to fine);
+    positions in full-res px.
 
     Args:
         gray_i, gray_j: pyramids, level l (H / 2^l, W / 2^l).
         src, dst: (n, 2) full-res template centres in i and initial positions in j.
 
     Returns:
-        dst (n, 2) full-res px, level-0 normal matrix (n, 3), level-0 NCC (n,).
+        dst (n, 2) full-res px, normal matrix (n, 3) and NCC (n,) of the last level run.
     """
-    for lvl in reversed(range(len(gray_i))):
+    hess = ncc = None
+    for lvl in levels:
         d, hess, ncc = _lk_level(
             gray_i[lvl], gray_j[lvl], to_level(src, lvl), to_level(dst, lvl), radius, iters
         )
@@ -228,11 +235,54 @@ def _lk(
     return dst, hess, ncc
 
 
+def _coarse_to_fine(
+    gray_i: tuple[jax.Array, ...],
+    gray_j: tuple[jax.Array, ...],
+    src: jax.Array,
+    dst: jax.Array,
+    fresh: jax.Array,
+    radius: int,
+    iters: int,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """LK of E edges: from the coarsest level for `fresh` edges, else over the finest
+    `REFINE_LEVELS` levels only.
+
+    The coarse levels' windows cover a large part of the image, so they move every pixel by the
+    mean misalignment of its surroundings: needed to capture a start several grid pixels off,
+    harmful for a start already within about a grid pixel (near a depth edge or on a slanted
+    floor they pull correct matches to a neighbour's motion, and on repeated texture the fine
+    levels then lock onto a wrong copy). They are computed only when some edge is fresh.
+
+    Args:
+        gray_i, gray_j: pyramids with a leading edge axis, level l (E, H / 2^l, W / 2^l).
+        src, dst: (E, n, 2) full-res template centres in i and initial positions in j.
+        fresh: (E,) bool.
+
+    Returns:
+        dst (E, n, 2) full-res px, level-0 normal matrix (E, n, 3) and NCC (E, n).
+    """
+    n_levels = len(gray_i)
+    fine = min(REFINE_LEVELS, n_levels)
+    coarse_levels = range(n_levels - 1, fine - 1, -1)
+
+    def coarse(d):
+        run = jax.vmap(lambda gi, gj, s, x: _lk(gi, gj, s, x, radius, iters, coarse_levels)[0])
+        return jnp.where(fresh[:, None, None], run(gray_i, gray_j, src, d), d)
+
+    if len(coarse_levels):
+        dst = jax.lax.cond(jnp.any(fresh), coarse, lambda d: d, dst)
+    refine = jax.vmap(
+        lambda gi, gj, s, x: _lk(gi, gj, s, x, radius, iters, range(fine - 1, -1, -1))
+    )
+    return refine(gray_i, gray_j, src, dst)
+
+
 def matcher_update(
     feat_i: MatcherFeatures,
     feat_j: MatcherFeatures,
     coords1: jax.Array,
     valid: jax.Array,
+    fresh: jax.Array | None = None,
     *,
     search: bool = False,
     radius: int = 5,
@@ -246,6 +296,9 @@ def matcher_update(
             axis E (gray level l (E, H/2^l, W/2^l), desc (E, h, w, 49)).
         coords1: (E, h, w, 2) current reprojection of the grid pixels of i into j (grid px).
         valid: (E,) bool; invalid edges get Δ = 0 and weight 0 and do not affect the others.
+        fresh: (E,) bool, default all: `coords1` may be several grid pixels off (an edge's
+            first update, or a start from zero motion), so LK starts at the coarsest pyramid
+            level; otherwise it refines over the finest `REFINE_LEVELS` levels only.
         search: static; also run LK from a coarse-to-fine correlation search (over the
             features' search levels) and keep, per pixel, whichever result has the higher NCC
             (doubles the LK cost).
@@ -269,8 +322,12 @@ def matcher_update(
 
     src = GRID * pixel_grid(h, w, coords1.dtype).reshape(-1, 2)  # (n, 2) full-res
     src = jnp.broadcast_to(src, (e, *src.shape))
-    track = jax.vmap(lambda gi, gj, s, d: _lk(gi, gj, s, d, radius, iters))
-    dst, hess, ncc = track(feat_i.gray, feat_j.gray, src, GRID * start.reshape(e, -1, 2))
+    fresh = jnp.ones((e,), bool) if fresh is None else fresh
+    every = range(len(feat_i.gray) - 1, -1, -1)
+    track = jax.vmap(lambda gi, gj, s, d: _lk(gi, gj, s, d, radius, iters, every))
+    dst, hess, ncc = _coarse_to_fine(
+        feat_i.gray, feat_j.gray, src, GRID * start.reshape(e, -1, 2), fresh, radius, iters
+    )
     if search:
         # LK from the correlation-search estimate too; keep the photometrically better result.
         found = _search(feat_i, feat_j, start)
@@ -307,14 +364,16 @@ def matcher_update_edges(
     jj: jax.Array,
     coords1: jax.Array,
     valid: jax.Array,
+    fresh: jax.Array | None = None,
     *,
     chunk: int = EDGE_CHUNK,
     **kwargs,
 ) -> tuple[jax.Array, jax.Array]:
     """`matcher_update` of the edges (ii → jj) of a fixed-capacity list, skipping empty slots.
 
-    The valid edges are moved to the front (stable order) and matched in chunks of `chunk`; a
-    chunk with no valid edge is not computed (`lax.cond`). Global BA's graph fills a fraction of
+    The valid edges are moved to the front (stable order, fresh ones first) and matched in
+    chunks of `chunk`; a chunk with no valid edge is not computed (`lax.cond`), nor are the
+    coarse pyramid levels of a chunk with no fresh edge. Global BA's graph fills a fraction of
     its slots (62 of 288 at the end of the synthetic run), so it costs what its valid edges cost.
     Each edge gets what one `matcher_update` over the whole list gives it (edges are
     independent).
@@ -324,6 +383,7 @@ def matcher_update_edges(
         ii, jj: (E,) int32 source / target slots in [0, N).
         coords1: (E, h, w, 2) current reprojection of the grid of ii into jj (grid px).
         valid: (E,) bool.
+        fresh: (E,) bool, default all: as `matcher_update`.
         chunk: static edges per chunk.
         kwargs: static options of `matcher_update`.
 
@@ -333,23 +393,24 @@ def matcher_update_edges(
     e = ii.shape[0]
     c = max(1, min(chunk, e))
     pad = -e % c
-    order = jnp.argsort(~valid, stable=True)  # valid edges first
-    ii, jj, coords1, valid = (
-        jnp.pad(x[order], [(0, pad)] + [(0, 0)] * (x.ndim - 1)) for x in (ii, jj, coords1, valid)
-    )
+    fresh = jnp.ones((e,), bool) if fresh is None else fresh
+    rank = jnp.where(valid, jnp.where(fresh, 0, 1), 2)
+    order = jnp.argsort(rank, stable=True)  # valid fresh edges, then the other valid ones
+    args = (ii, jj, coords1, valid, fresh)
+    args = tuple(jnp.pad(x[order], [(0, pad)] + [(0, 0)] * (x.ndim - 1)) for x in args)
 
     def one(args):
-        i, j, xy, v = args
+        i, j, xy, v, f = args
         take = lambda k: jax.tree_util.tree_map(lambda x: x[k], feats)  # noqa: E731
         zeros = jnp.zeros_like(xy)
         return jax.lax.cond(
             jnp.any(v),
-            lambda: matcher_update(take(i), take(j), xy, v, **kwargs),
+            lambda: matcher_update(take(i), take(j), xy, v, f & v, **kwargs),
             lambda: (zeros, zeros),
         )
 
     split = lambda x: x.reshape(-1, c, *x.shape[1:])  # noqa: E731
-    delta, weight = jax.lax.map(one, tuple(split(x) for x in (ii, jj, coords1, valid)))
+    delta, weight = jax.lax.map(one, tuple(split(x) for x in args))
     inverse = jnp.argsort(order)
     return tuple(x.reshape(-1, *x.shape[2:])[:e][inverse] for x in (delta, weight))
 

@@ -129,6 +129,7 @@ def update(
     coords1: jax.Array,
     target: jax.Array,
     valid: jax.Array,
+    fresh: jax.Array | None = None,
     *,
     forward_backward: bool = False,
     robust_k: float = 0.0,
@@ -144,6 +145,9 @@ def update(
         coords1: (E, h, w, 2) current reprojection of the grid of ii into jj.
         target: (E, h, w, 2) previous BA target (droid motion input).
         valid: (E,) bool; invalid edges are inert.
+        fresh: (E,) bool, default all: the edge's first update, whose `coords1` may be several
+            grid pixels off (the matcher then searches from its coarsest pyramid level, later
+            updates only refine; the droid operator ignores it).
         forward_backward: static; matcher forward-backward consistency weighting.
         robust_k: static; > 0 multiplies the matcher's weights by
             `robust_weight(delta, weight, robust_k)` (the droid weights are left as learned).
@@ -165,7 +169,7 @@ def update(
         )
         return UpdateOutput(new_net, delta, weight, eta, upmask)
     delta, weight = matcher.matcher_update_edges(
-        feats.fmap, ii, jj, coords1, valid, forward_backward=forward_backward
+        feats.fmap, ii, jj, coords1, valid, fresh, forward_backward=forward_backward
     )
     if robust_k > 0:
         weight = weight * robust_weight(delta, weight, robust_k)

@@ -109,6 +109,50 @@ def test_large_translation_from_zero_flow_and_out_of_view(shifted):
     assert wx[seen].mean() > 0.3
 
 
+def _two_layers(shift_bg: int, shift_fg: int):
+    """A textured foreground band (columns 48..87) over a textured background, moved by
+    `shift_fg` and `shift_bg` px from i to j: images (96, 128, 3), exact targets (12, 16, 2)
+    (grid px) and the grid pixels of i visible in j."""
+    rng = onp.random.default_rng(0)
+
+    def texture(w):
+        small = rng.uniform(size=(26, w // 4 + 2, 3)).astype(onp.float32)
+        return cv2.resize(small, (small.shape[1] * 4, 104), interpolation=cv2.INTER_CUBIC)[:96]
+
+    bg, fg = texture(192), texture(192)
+    x0, x1 = 48, 88
+
+    def compose(sb, sf):
+        img = bg[:, 32 - sb : 160 - sb].copy()
+        img[:, x0 + sf : x1 + sf] = fg[:, 32 + x0 : 32 + x1]
+        return onp.clip(img, 0.0, 1.0)
+
+    grid = _grid(12, 16)
+    u = GRID * grid[..., 0]
+    in_fg = (u >= x0) & (u < x1)
+    flow = onp.where(in_fg, shift_fg, shift_bg) / GRID
+    hidden = ~in_fg & (u + shift_bg >= x0 + shift_fg) & (u + shift_bg < x1 + shift_fg)
+    target = grid + onp.stack([flow, onp.zeros_like(flow)], -1)
+    return compose(0, 0), compose(shift_bg, shift_fg), target, ~hidden
+
+
+def test_refinement_from_a_close_start_keeps_it_across_a_depth_edge():
+    """Started at the exact targets, a non-fresh update refines over the fine levels only: every
+    visible pixel stays within half a grid pixel, also beside the band whose motion differs by
+    2.25 grid px (the coarse levels' windows average both motions and move such pixels by up to
+    2 grid px)."""
+    im_i, im_j, target, visible = _two_layers(2, 20)
+    fi, fj = (_batch(_features(jnp.asarray(im))) for im in (im_i, im_j))
+    delta, weight = _update(
+        fi, fj, jnp.asarray(target[None]), jnp.ones(1, bool), jnp.zeros(1, bool)
+    )
+    err = onp.linalg.norm(onp.asarray(delta[0]), axis=-1)[visible]
+    wx = onp.asarray(weight[0, ..., 0])[visible]
+    assert err.max() < 0.5
+    assert (wx * err).sum() / wx.sum() < 0.005
+    assert wx.mean() > 0.3
+
+
 def test_out_of_view_start_gets_zero_weight(frames):
     feat = _features(jnp.asarray(frames[0].image))
     h, w = (s // GRID for s in feat.gray[0].shape)
@@ -264,8 +308,9 @@ def test_edge_list_chunks_skip_empty_slots(frames, monkeypatch):
     jj = 1 - ii
     coords = grid[None] + jnp.asarray(rng.normal(0, 0.5, (e, h, w, 2)), jnp.float32)
     valid = jnp.asarray([0, 1, 0, 0, 1, 1, 0, 0, 0, 1, 0], bool)  # scattered
+    fresh = jnp.asarray([1, 0, 1, 0, 1, 0, 0, 1, 0, 1, 1], bool)  # fresh ones are matched first
     take = lambda k: jax.tree.map(lambda x: x[k], feat)  # noqa: E731
-    want = _update(take(ii), take(jj), coords, valid)
+    want = _update(take(ii), take(jj), coords, valid, fresh)
     calls = []
     real = matcher_update
 
@@ -274,7 +319,7 @@ def test_edge_list_chunks_skip_empty_slots(frames, monkeypatch):
         return real(*a, **k)
 
     monkeypatch.setattr("igslam_jax.tracking.matcher.matcher_update", counted)
-    got = jax.jit(lambda *a: matcher_update_edges(*a, chunk=3))(feat, ii, jj, coords, valid)
+    got = jax.jit(lambda *a: matcher_update_edges(*a, chunk=3))(feat, ii, jj, coords, valid, fresh)
     assert calls == [3]  # traced once, on chunks of 3 edges
     for g, wnt in zip(got, want, strict=True):
         onp.testing.assert_allclose(g, wnt, rtol=1e-5, atol=1e-5)
