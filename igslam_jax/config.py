@@ -10,7 +10,10 @@ with its default); `Hyper` is derived from those fields.
 
 YAML files in `configs/` hold one file per dataset or scene. A file may name a parent with
 `inherit_from: other.yaml` (resolved relative to the file, recursively); its keys are merged
-over the parent's. `--set a.b=value` overrides any key after loading. Unknown keys, values of
+over the parent's. Several files given in order (`--config a.yaml --config b.yaml`) merge the
+same way: each one's keys over those of the files before it, so an overlay such as
+`configs/cpu.yaml` (no `inherit_from`) applies on top of any dataset config. `--set a.b=value`
+overrides any key after loading. Unknown keys, values of
 the wrong type and inconsistent values (`validate`) are `UserError`s naming the key.
 
 Traced vs static (jaxls habit):
@@ -29,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -422,17 +426,28 @@ def config_from_dict(doc: dict) -> SlamConfig:
     return _build(SlamConfig, doc)
 
 
-def config_doc(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> dict:
-    """The mapping `load_config` builds from: the YAML file with `inherit_from` resolved and
-    the ``a.b=value`` overrides applied, not yet checked (shows which keys are set at all)."""
-    doc = _read_yaml(Path(path) if path is not None else CONFIG_DIR / "synthetic.yaml")
+ConfigPaths = str | Path | Sequence[str | Path] | None
+
+
+def config_doc(path: ConfigPaths = None, overrides: list[str] | tuple[str, ...] = ()) -> dict:
+    """The mapping `load_config` builds from: the YAML file(s) with `inherit_from` resolved,
+    merged in order, and the ``a.b=value`` overrides applied, not yet checked (shows which keys
+    are set at all)."""
+    if path is None or isinstance(path, (str, Path)):
+        paths = [CONFIG_DIR / "synthetic.yaml" if path is None else path]
+    else:
+        paths = list(path) or [CONFIG_DIR / "synthetic.yaml"]
+    doc: dict = {}
+    for p in paths:  # each file over the ones before it, as a file over its inherit_from parent
+        doc = _merge(doc, _read_yaml(Path(p)))
     return apply_overrides(doc, list(overrides))
 
 
 def load_config(
-    path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()
+    path: ConfigPaths = None, overrides: list[str] | tuple[str, ...] = ()
 ) -> SlamConfig:
-    """Load a YAML config (with `inherit_from`) and apply ``a.b=value`` overrides.
+    """Load a YAML config (with `inherit_from`), or several merged in order (a list of paths),
+    and apply ``a.b=value`` overrides.
 
     With no path, the built-in synthetic scene's config (`configs/synthetic.yaml`) is used.
     """

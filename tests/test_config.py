@@ -77,6 +77,37 @@ def test_set_overrides_any_key():
     assert float(cfg.hyper.to_hyper().alpha) == 0.25
 
 
+@pytest.mark.parametrize("name", [d for d in DATASETS if d != "base"])
+def test_cpu_overlay_applies_over_every_dataset_config(name):
+    own = load_config(CONFIG_DIR / f"{name}.yaml")
+    cpu = load_config([CONFIG_DIR / f"{name}.yaml", CONFIG_DIR / "cpu.yaml"])
+    m, o = cpu.mapping, own.mapping
+
+    def renders(c):  # forward + backward renders per keyframe
+        return len(c.pyramid_scales) * c.iters_per_level * (c.window_size + c.random_views)
+
+    assert renders(m) < renders(o) and m.post_process_iters < o.post_process_iters
+    # only mapping iterations and views change: same data, camera, tracking and capacities
+    assert dataclasses.replace(cpu, mapping=o) == own
+    assert (m.g_max, m.pyramid_scales, m.insert_mask) == (o.g_max, o.pyramid_scales, o.insert_mask)
+
+
+def test_several_config_files_merge_in_order_like_inherit_from(tmp_path):
+    (tmp_path / "a.yaml").write_text("mapping:\n  window_size: 7\n  random_views: 3\n")
+    (tmp_path / "b.yaml").write_text("mapping:\n  window_size: 2\ndata:\n  start_idx: 4\n")
+    (tmp_path / "ab.yaml").write_text("inherit_from: a.yaml\nmapping:\n  window_size: 2\n")
+    tum = CONFIG_DIR / "tum.yaml"
+    cfg = load_config([tum, tmp_path / "a.yaml", tmp_path / "b.yaml"], ["data.stride=2"])
+    assert (cfg.mapping.window_size, cfg.mapping.random_views) == (2, 3)  # b over a
+    assert (cfg.data.start_idx, cfg.data.stride, cfg.camera.W_out) == (4, 2, 512)
+    assert cfg.mapping.iters_per_level == 4  # from tum.yaml, below both overlays
+    chained = load_config([tum, tmp_path / "ab.yaml"])
+    assert chained.mapping == load_config([tum, tmp_path / "a.yaml", tmp_path / "b.yaml"]).mapping
+    with pytest.raises(UserError, match=r"mapping\.bogus"):
+        (tmp_path / "bad.yaml").write_text("mapping:\n  bogus: 1\n")
+        load_config([tum, tmp_path / "bad.yaml"])
+
+
 @pytest.mark.parametrize(
     "override, key",
     [

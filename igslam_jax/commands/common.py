@@ -1,7 +1,7 @@
 """Arguments shared by the commands that read a dataset (run, map, track, inspect), the config
 they choose, the update operator's weights, and their shared warning lines.
 
-Config choice: `--config` if given; else, without `--data`, the command's default (the built-in
+Config choice: the `--config` files if given (merged in order); else, without `--data`, the command's default (the built-in
 synthetic scene's config); else the config of the dataset: `data.dataset` where the config file
 or a `--set` names it, otherwise detected from the `--data` path
 (`igslam_jax.data.detect.detect_dataset`), and with no `--config` that dataset's shipped config
@@ -42,21 +42,36 @@ def add_input_arguments(
         help="dataset folder or video file (data.path); its type is detected unless "
         "data.dataset is set",
     )
-    parser.add_argument(
-        "--config",
-        default=None,
-        help=f"YAML config (default: the dataset's configs/*.yaml with --data, configs/{OWN_CONFIG} "
-        f"for a video or image folder; configs/{default_config} without --data)",
+    add_config_arguments(
+        parser,
+        f"the dataset's configs/*.yaml with --data, configs/{OWN_CONFIG} for a video or image "
+        f"folder; configs/{default_config} without --data",
     )
     parser.set_defaults(default_config=default_config)
     if default_out is not None:
         parser.add_argument("--out", default=default_out, metavar="DIR", help="run directory")
+
+
+def add_config_arguments(parser: argparse.ArgumentParser, default: str) -> None:
+    """`--config FILE` (repeatable: overlays merged in order, as `inherit_from`) and
+    `--set KEY=VALUE [KEY=VALUE ...]` (repeatable); `default` describes the config without
+    `--config`."""
+    parser.add_argument(
+        "--config",
+        action="append",
+        default=None,
+        metavar="FILE",
+        help=f"YAML config (default: {default}); repeatable: each file's keys override the "
+        "ones before, e.g. --config configs/tum.yaml --config configs/cpu.yaml",
+    )
     parser.add_argument(
         "--set",
-        action="append",
+        action="extend",
+        nargs="+",
         default=[],
         metavar="KEY=VALUE",
-        help="override a config key, e.g. --set camera.fx=525.0 (repeatable)",
+        help="override config keys, e.g. --set camera.fx=525.0 mapping.g_max=100000 "
+        "(repeatable; applied after every --config)",
     )
 
 
@@ -72,7 +87,7 @@ def config_from_args(args: argparse.Namespace) -> SlamConfig:
     """The config the command runs with (see the module docstring for the choice)."""
     overrides = overrides_from_args(args)
     if args.data is None:
-        return load_config(config_path(args), overrides)
+        return load_config(config_paths(args), overrides)
     data = config_doc(args.config or CONFIG_DIR / OWN_CONFIG, overrides).get("data")
     dataset = data.get("dataset") if isinstance(data, dict) else None
     if not dataset:
@@ -84,11 +99,11 @@ def config_from_args(args: argparse.Namespace) -> SlamConfig:
     return load_config(path, overrides)
 
 
-def config_path(args: argparse.Namespace) -> str:
-    """`--config`, or the command's default config file (for a run without `--data`)."""
-    if args.config is not None:
-        return args.config
-    return str(CONFIG_DIR / getattr(args, "default_config", "synthetic.yaml"))
+def config_paths(args: argparse.Namespace) -> list[str]:
+    """The `--config` files, or the command's default config file (for a run without `--data`)."""
+    if args.config:
+        return list(args.config)
+    return [str(CONFIG_DIR / getattr(args, "default_config", "synthetic.yaml"))]
 
 
 def update_operator_params(cfg: SlamConfig) -> Any:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 
+from igslam_jax.commands.common import add_config_arguments
 from igslam_jax.config import load_config
 from igslam_jax.data.nuisance import PRESETS
 from igslam_jax.data.synthetic import FORMATS, write_synthetic
@@ -28,16 +29,7 @@ NUISANCES = ("none", *PRESETS, "all")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("out", metavar="OUT", help="folder to create (must not exist or be empty)")
     parser.add_argument("--format", required=True, choices=FORMATS, help="on-disk layout")
-    parser.add_argument(
-        "--config", default=None, help="YAML config (default: configs/synthetic.yaml)"
-    )
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config key, e.g. --set camera.W=320 (repeatable)",
-    )
+    add_config_arguments(parser, "configs/synthetic.yaml")
     parser.add_argument("--frames", type=int, default=None, help="data.synthetic.num_frames")
     parser.add_argument("--seed", type=int, default=None, help="data.synthetic.seed")
     parser.add_argument(

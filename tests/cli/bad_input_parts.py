@@ -296,3 +296,12 @@ def present(rel: str) -> Callable[[Path], None]:
         assert (ws / rel).is_file()
 
     return check
+
+
+def has_line(rel: str, line: str) -> Callable[[Path], None]:
+    """The file holds `line` (stripped of its indentation)."""
+
+    def check(ws: Path) -> None:
+        assert line in [ln.strip() for ln in (ws / rel).read_text().splitlines()]
+
+    return check
