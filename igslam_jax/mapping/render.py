@@ -99,7 +99,8 @@ def render(
             forward, plain autodiff: forward-mode capable, slower reverse mode) or "pallas"
             (igslam_jax.kernels.rasterize: 16 x 16 tiles over every pair, no k_tile cut,
             `overflow` = tiles that lost pairs to max_pairs; interpret mode on CPU) or "auto"
-            ("pallas" on GPU, "reference" on CPU); static.
+            ("pallas" on GPU, "reference" on CPU, chosen per platform when the program is
+            lowered: `jax.lax.platform_dependent`); static.
         means2d_offset: optional (G_MAX, 2) zeros to differentiate for dLoss/dmeans2d.
         max_pairs: static size of the tile-Gaussian pair buffer
             (default `binning.default_max_pairs`).
@@ -109,8 +110,6 @@ def render(
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown render backend {backend!r}; expected one of {BACKENDS}")
-    if backend == "auto":
-        backend = "reference" if pallas.default_interpret() else "pallas"
     if tile % BLOCK:
         raise ValueError(f"tile {tile} must be a multiple of the compositing block {BLOCK}")
     g = gaussians.capacity
@@ -143,7 +142,8 @@ def render(
         ],
         -1,
     )  # (G, F)
-    if backend == "pallas":
+
+    def pallas_path(feats, proj, bins):
         pairs = sort_pairs(
             proj.means2d,
             proj.radii,
@@ -156,31 +156,36 @@ def render(
         color, depth, alpha, touched = pallas.rasterize_tiles(
             feats, pairs, width=width, height=height, tile=tile
         )
-        return RenderOutput(
-            colors=_untile(color, width, height, tile),
-            depths=_untile(depth, width, height, tile),
-            alphas=_untile(alpha, width, height, tile),
-            touched=touched,
-            radii=pairs.radii,
-            means2d=means2d,
-            overflow=pallas.tile_overflow(pairs),
+        images = (_untile(a, width, height, tile) for a in (color, depth, alpha))
+        return (*images, touched, pairs.radii, pallas.tile_overflow(pairs))
+
+    def reference_path(feats, proj, bins):
+        cand = jnp.where(bins.mask[..., None], feats[bins.ids], 0.0)  # (n_tiles, K, F)
+        origins, local, inside = _blocks(width, height, BLOCK, feats.dtype)
+        color, depth, alpha, touched = reference.composite_tiles(
+            cand, bins.mask, origins, local, inside, autodiff=backend == "reference_autodiff"
         )
-    cand = jnp.where(bins.mask[..., None], feats[bins.ids], 0.0)  # (n_tiles, K, F)
-    origins, local, inside = _blocks(width, height, BLOCK, feats.dtype)
-    color, depth, alpha, touched = reference.composite_tiles(
-        cand, bins.mask, origins, local, inside, autodiff=backend == "reference_autodiff"
-    )
-    touched = (
-        jnp.zeros((g,), jnp.float32)
-        .at[bins.ids]
-        .add(jnp.where(bins.mask, touched, 0).astype(jnp.float32))
-    )
+        touched = (
+            jnp.zeros((g,), jnp.float32)
+            .at[bins.ids]
+            .add(jnp.where(bins.mask, touched, 0).astype(jnp.float32))
+        )
+        images = (_untile(a, width, height, BLOCK) for a in (color, depth, alpha))
+        return (*images, touched, bins.radii, bins.overflow)
+
+    if backend == "auto":  # decided when lowering: a CPU or a GPU program from one trace
+        composited = jax.lax.platform_dependent(
+            feats, proj, bins, cpu=reference_path, default=pallas_path
+        )
+    else:
+        composited = (pallas_path if backend == "pallas" else reference_path)(feats, proj, bins)
+    colors, depths, alphas, touched, radii, overflow = composited
     return RenderOutput(
-        colors=_untile(color, width, height, BLOCK),
-        depths=_untile(depth, width, height, BLOCK),
-        alphas=_untile(alpha, width, height, BLOCK),
+        colors=colors,
+        depths=depths,
+        alphas=alphas,
         touched=touched,
-        radii=bins.radii,
+        radii=radii,
         means2d=means2d,
-        overflow=bins.overflow,
+        overflow=overflow,
     )

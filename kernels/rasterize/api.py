@@ -11,7 +11,10 @@ The pair buffer has a static size E_CAP (`pairs.ids.shape[0]`); pairs beyond it 
 `sort_pairs` (farthest first) and `tile_overflow` counts the tiles that lost candidates, to the
 E_CAP limit. There is no per-tile candidate cap: each tile walks its whole range (dynamic
 trip count, early exit).
-On CPU the kernels run in Pallas interpret mode.
+Interpret mode is chosen per platform when the program is lowered (`per_platform`): a
+program traced once holds both calls, and lowering for a GPU keeps the compiled (Triton) kernels
+while lowering for CPU keeps interpret mode. So `jax.export(..., platforms=["cuda"])` on a CPU
+host exports the GPU kernels.
 """
 
 from __future__ import annotations
@@ -34,12 +37,20 @@ class _Static(NamedTuple):
     height: int
     tile: int
     capacity: int  # G, number of segments
-    interpret: bool
+    interpret: bool | None  # None: per platform at lowering (`per_platform`)
 
 
-def default_interpret() -> bool:
-    """Interpret mode wherever Pallas cannot compile (CPU)."""
-    return jax.default_backend() == "cpu"
+def per_platform(call, *args, interpret: bool | None = None, **static):
+    """`call(*args, **static, interpret=...)` with interpret mode decided at lowering time:
+    on for CPU (Pallas cannot compile there), off for every other platform (Triton on GPUs).
+    An explicit `interpret` (tests) skips the choice."""
+    if interpret is not None:
+        return call(*args, **static, interpret=interpret)
+    return jax.lax.platform_dependent(
+        *args,
+        cpu=functools.partial(call, **static, interpret=True),
+        default=functools.partial(call, **static, interpret=False),
+    )
 
 
 def tile_overflow(pairs: TilePairs) -> jax.Array:
@@ -61,7 +72,8 @@ def pair_records(feats: jax.Array, ids: jax.Array, start: jax.Array):
 
 def _forward(st: _Static, feats, ids, start):
     records, seg = pair_records(feats, ids, start)
-    r, g, b, depth, trans, last, counts = forward_call(
+    r, g, b, depth, trans, last, counts = per_platform(
+        forward_call,
         start,
         records,
         width=st.width,
@@ -82,7 +94,8 @@ def _rasterize(st: _Static, feats, ids, start):
 def _rasterize_bwd(st: _Static, res, cts):
     records, seg, start, trans, last, like = res
     g_color, g_depth, g_alpha, _ = cts
-    grads = backward_call(
+    grads = per_platform(
+        backward_call,
         start,
         records,
         trans,
@@ -118,7 +131,8 @@ def rasterize_tiles(
             depth); culled Gaussians have opacity 0 or no pairs.
         pairs: the view's `TilePairs` (E_CAP pair slots).
         width, height, tile: image and tile size (static).
-        interpret: Pallas interpret mode; default `default_interpret()`.
+        interpret: Pallas interpret mode; None (default): on for CPU, off for GPUs, chosen
+            when the program is lowered.
 
     Returns:
         color (n_tiles, P, 3), depth (n_tiles, P), alpha (n_tiles, P) per tile pixel (P = tile²,
@@ -130,6 +144,6 @@ def rasterize_tiles(
         height=height,
         tile=tile,
         capacity=feats.shape[0],
-        interpret=default_interpret() if interpret is None else interpret,
+        interpret=interpret,
     )
     return _rasterize(st, feats, pairs.ids, pairs.start)

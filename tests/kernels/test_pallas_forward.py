@@ -6,7 +6,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from igslam_jax.kernels.rasterize import default_interpret
 from pallas_scenes import (
     INTR,
     RENDER_KW,
@@ -95,10 +94,10 @@ def test_mapper_config_selects_pallas():
 
 
 def test_auto_backend_is_reference_on_cpu():
-    assert default_interpret() == (jax.default_backend() == "cpu")
+    # chosen when lowering (test_pallas_lowering.py checks the GPU side)
     buf = buffer(scene("random"))
     auto = render_one(buf, "auto")
-    expect = render_one(buf, "reference" if default_interpret() else "pallas")
+    expect = render_one(buf, "reference" if jax.default_backend() == "cpu" else "pallas")
     np.testing.assert_array_equal(auto.colors, expect.colors)
 
 
