@@ -21,6 +21,7 @@ from typing import Any
 import cv2
 import jax.numpy as jnp
 import numpy as onp
+from tqdm import tqdm
 
 from igslam_jax.config import MappingConfig, SlamConfig
 from igslam_jax.errors import UserError
@@ -142,8 +143,10 @@ def render_metrics(
     *,
     skip: Iterable[int] = (),
     render_dir: str | Path | None = None,
+    progress: str | None = None,
 ) -> tuple[dict, list[dict]]:
-    """Render and score the protocol's frames (every `eval.every`-th, keyframes left out).
+    """Render and score the protocol's frames (every `eval.every`-th, keyframes left out); an
+    empty map (no valid Gaussian) renders nothing and scores no frame.
 
     Args:
         gaussians: the map.
@@ -153,10 +156,13 @@ def render_metrics(
         cfg: config (camera working size, mapping render settings, eval protocol).
         skip: frame indices to leave out as well (e.g. unreadable frames).
         render_dir: folder for `frame%06d.png` (render | GT); None = no images.
+        progress: the label of a tqdm bar over the frames; None = no bar.
 
     Returns:
         (summary {psnr, ssim, lpips, depth_l1_cm, num_eval_frames}, per-frame dicts with "frame").
     """
+    if not bool(jnp.any(gaussians.valid)):  # nothing to render
+        return _summary([]), []
     skip = set(skip)
     frames = eval_frame_indices(
         len(dataset), keyframes, every=cfg.eval.every, skip_keyframes=cfg.eval.skip_keyframes
@@ -166,7 +172,8 @@ def render_metrics(
     if render_dir is not None:
         Path(render_dir).mkdir(parents=True, exist_ok=True)
     per_frame = []
-    for i in (i for i in frames if i not in skip):
+    todo = [i for i in frames if i not in skip]
+    for i in tqdm(todo, desc=progress, unit="frame", disable=progress is None):
         frame = dataset[i]
         intr = onp.asarray(frame.intrinsics, onp.float32)
         cols, deps = render_frames(gaussians, w2c[i : i + 1], intr, cfg.mapping, H, W)

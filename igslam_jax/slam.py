@@ -37,6 +37,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as onp
+from tqdm import tqdm
 
 from igslam_jax.config import Hyper, SlamConfig, program_config
 from igslam_jax.errors import UserError
@@ -211,11 +212,17 @@ def make_step():
     return jax.jit(slam_step, donate_argnums=0)
 
 
+POST_CHUNK = 100  # post-processing iterations per call (the progress bar's step)
+
+
 @functools.lru_cache(maxsize=4)
 def _postprocess_program(cfg: SlamConfig):
-    def post_processing(m, kf, h):
+    """Post-processing iterations first..stop-1 ((), int32 traced: one program for every
+    chunk)."""
+
+    def post_processing(m, kf, h, first, stop):
         kfs = mapper_inputs(kf, kf.count)
-        return postprocess(m, kfs, h, cfg=cfg.mapping, iters=cfg.mapping.post_process_iters)
+        return postprocess(m, kfs, h, cfg=cfg.mapping, iters=stop, first=first)
 
     return jax.jit(post_processing, donate_argnums=0)
 
@@ -260,7 +267,9 @@ def precompile_finish(specs: tuple, stop: threading.Event | None = None) -> None
         lambda: eval_renderer(cfg.mapping, h, w).lower(mapper.gaussians, f32((4, 4)), f32((4,))),
     ]
     if cfg.mapping.post_processing:
-        programs.insert(0, lambda: _postprocess_program(cfg).lower(mapper, tracker.kf, hyper))
+        i32 = jax.ShapeDtypeStruct((), jnp.int32)
+        post = _postprocess_program(cfg)
+        programs.insert(0, lambda: post.lower(mapper, tracker.kf, hyper, i32, i32))
     for lowered in programs:
         if stop is not None and stop.is_set():
             return
@@ -290,13 +299,23 @@ class SlamResult:
     metrics: dict[str, Any]
 
 
-def finish(state: SlamState, dataset, *, post_processing: bool | None = None) -> SlamResult:
+def finish(
+    state: SlamState,
+    dataset,
+    *,
+    post_processing: bool | None = None,
+    progress: bool = False,
+) -> SlamResult:
     """Final global BA -> map the remaining keyframes -> trajectory filler -> post-processing.
+
+    A run whose tracking never initialised has no map and nothing to fill from: every frame
+    takes its keyframe's pose (`filler.hold_trajectory`) and post-processing is skipped.
 
     Args:
         state: the state after the last `slam_step`.
         dataset: the same frames (random access; the filler re-reads non-keyframe images).
         post_processing: override `cfg.mapping.post_processing`.
+        progress: a tqdm bar per phase.
     """
     cfg = state.cfg
     step = make_step()  # the run's compiled step (same function and shapes: no new program)
@@ -309,23 +328,43 @@ def finish(state: SlamState, dataset, *, post_processing: bool | None = None) ->
         clock[0] = now
         return value
 
+    def bar(desc: str, total: int, unit: str) -> tqdm:
+        return tqdm(total=total, desc=desc, unit=unit, disable=not progress)
+
     state = jax.tree_util.tree_map(jnp.copy, state)  # the step donates; the caller keeps its own
-    state, _ = step(state, _no_frame(cfg, FINAL_BA))
-    lap("global_ba", state.tracker)
+    initialized = bool(state.tracker.initialized)
+    with bar("global BA", 1, "run") as b:
+        state, _ = step(state, _no_frame(cfg, FINAL_BA))
+        lap("global_ba", state.tracker)
+        b.update(1)
     count = int(state.tracker.kf.count)
-    if bool(state.tracker.initialized):
-        while int(state.next_map) < count:  # one cycle per step, the newest keyframe included
+    remaining = count - int(state.next_map) if initialized else 0
+    with bar("map remaining", remaining, "kf") as b:
+        for _ in range(remaining):  # one cycle per step, the newest keyframe included
             state, _ = step(state, _no_frame(cfg, MAP_ONLY))
+            jax.block_until_ready(state.next_map)
+            b.update(1)
     tracker, mapper = state.tracker, lap("map_remaining", state.mapper)
-    poses = lap(
-        "filler", filler.fill_trajectory(tracker, dataset, state.params, state.hyper, cfg=cfg)
-    )
+    if initialized:
+        poses = filler.fill_trajectory(
+            tracker, dataset, state.params, state.hyper, cfg=cfg, progress=progress
+        )
+    else:
+        poses = filler.hold_trajectory(tracker, len(dataset))
+    lap("filler", poses)
     do_post = cfg.mapping.post_processing if post_processing is None else post_processing
     no_post = None
     if do_post and int(state.next_map) > 0:  # not when tracking never initialised: no map
         no_post = jax.tree_util.tree_map(jnp.copy, mapper)
         post = _postprocess_program(cfg)
-        mapper = lap("post_processing", post(mapper, tracker.kf, state.hyper))
+        iters = cfg.mapping.post_process_iters
+        with bar("post-processing", iters, "it") as b:
+            for first in range(0, iters, POST_CHUNK):
+                stop = min(first + POST_CHUNK, iters)
+                mapper = post(mapper, tracker.kf, state.hyper, jnp.int32(first), jnp.int32(stop))
+                jax.block_until_ready(mapper.step)
+                b.update(stop - first)
+        lap("post_processing", mapper)
     state = dataclasses.replace(state, mapper=mapper)
     kf_frames = onp.asarray(jax.device_get(tracker.kf.frame[:count]))
     c2w = onp.asarray(lie.c2w_matrix_from_pose(jnp.asarray(poses)), onp.float64)
@@ -343,14 +382,18 @@ def finish(state: SlamState, dataset, *, post_processing: bool | None = None) ->
     )
 
 
-def evaluate(result: SlamResult, dataset, *, render_dir=None, skip=()) -> dict[str, Any]:
-    """ATE, and image/depth metrics of the protocol's frames, of a finished run.
+def evaluate(
+    result: SlamResult, dataset, *, render_dir=None, skip=(), progress: bool = False
+) -> dict[str, Any]:
+    """ATE, and image/depth metrics of the protocol's frames, of a finished run (no frame is
+    rendered from an empty map: its image metrics are None).
 
     Args:
         result: from `finish`.
         dataset: the frames (ground-truth images, depths, poses).
         render_dir: folder for render | GT PNGs of the evaluation frames (None = none).
         skip: frame indices to leave out (e.g. unreadable frames).
+        progress: a tqdm bar per evaluated map.
 
     Returns:
         {trajectory: `evaluation.trajectory_metrics`, images: `render_metrics` summary (after
@@ -362,13 +405,16 @@ def evaluate(result: SlamResult, dataset, *, render_dir=None, skip=()) -> dict[s
     cfg = result.state.cfg
     w2c = onp.linalg.inv(result.c2w).astype(onp.float32)
 
-    def images(mapper: MapperState, **kw) -> tuple[dict, list[dict]]:
+    def images(mapper: MapperState, label: str, **kw) -> tuple[dict, list[dict]]:
         return render_metrics(
-            mapper.gaussians, dataset, w2c, result.kf_frames, cfg, skip=skip, **kw
-        )
+            mapper.gaussians, dataset, w2c, result.kf_frames, cfg, skip=skip,
+            progress=label if progress else None, **kw,
+        )  # fmt: skip
 
-    summary, per_frame = images(result.mapper, render_dir=render_dir)
-    no_post = None if result.mapper_no_post is None else images(result.mapper_no_post)[0]
+    summary, per_frame = images(result.mapper, "evaluation", render_dir=render_dir)
+    no_post = None
+    if result.mapper_no_post is not None:
+        no_post = images(result.mapper_no_post, "evaluation before post-processing")[0]
     return {
         "trajectory": trajectory_metrics(result.c2w, dataset.gt_poses, cfg.eval.align),
         "images": summary,

@@ -20,12 +20,13 @@ import pytest
 from plyfile import PlyData
 from slam_tiny import TINY
 
-from igslam_jax import cli
+from igslam_jax import cli, evaluation
 from igslam_jax.commands import run as run_cmd
 from igslam_jax.config import load_config
 from igslam_jax.errors import UserError
 from igslam_jax.io.rundir import METRIC_KEYS
 from igslam_jax.io.trajectory import read_tum_trajectory
+from igslam_jax.tracking import filler
 
 SETS = [*TINY, "data.max_frames=30", "run.checkpoint_every=10"]
 SYNTH_SETS = [k for k in SETS if k.startswith(("camera.", "data.synthetic."))]  # igslam synth's
@@ -154,14 +155,29 @@ def test_run_that_never_initialises_says_so(runs, tmp_path, capsys, compiled):
     builds no map and skips post-processing; the other `Hyper` value compiles no program of its
     own (it is traced, not part of the static config)."""
     out = tmp_path / "still"
-    assert cli.main(_args(out, sets=[*SETS, "data.max_frames=10", "hyper.motion_thresh=100"])) == 0
+
+    def never(*args, **kwargs):
+        raise AssertionError("no filler and no render for a tracker that never initialised")
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(filler, "fill_trajectory", never)
+    mp.setattr(evaluation, "render_frames", never)
+    try:
+        sets = [*SETS, "data.max_frames=10", "hyper.motion_thresh=100"]
+        assert cli.main(_args(out, sets=sets)) == 0
+    finally:
+        mp.undo()
     assert not SHARED & set(compiled), compiled
     err = capsys.readouterr().err
     assert "tracking never initialised" in err and "hyper.motion_thresh = 100" in err
+    assert run_cmd.NO_MAP in err
     m = json.loads((out / "metrics.json").read_text())
     assert not m["tracking_initialized"] and m["num_keyframes"] == 1
     assert m["num_gaussians"] == 0 and m["no_post"] is None  # no post-processing of no map
     assert m["seconds"].get("post_processing") is None
+    assert m["psnr"] is None and m["num_eval_frames"] == 0
+    _, c2w = read_tum_trajectory(out / "trajectory.txt")  # every frame: the keyframe's pose
+    onp.testing.assert_allclose(c2w, onp.broadcast_to(onp.eye(4), (10, 4, 4)), atol=1e-6)
 
 
 def test_run_with_no_readable_frame_is_refused(runs, tmp_path, capsys):

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -66,10 +65,15 @@ from igslam_jax.io.rundir import (
     write_metrics,
 )
 from igslam_jax.io.trajectory import write_tum_trajectory
+from igslam_jax.precompile import Precompile
 from igslam_jax.viewer.live import add_viewer_arguments, start_live_viewer
 
 CHECKPOINT = "checkpoint.npz"
 DAMAGED = "checkpoint.damaged.npz"  # a damaged newest checkpoint, moved aside on resuming
+NO_MAP = (
+    "no map: tracking never initialised, so the trajectory filler, post-processing and the "
+    "image evaluation were skipped (every frame has its keyframe's pose; image metrics null)"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -79,43 +83,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     add_viewer_arguments(parser)
-
-
-class Precompile:
-    """`slam.precompile_finish` in a daemon thread (started at construction), so that finish's
-    programs compile while the first step does; `wait()` joins it and re-raises its error.
-
-    As a context manager it stops the thread on leaving (`stop`): the interpreter must not exit
-    while the thread is inside XLA's compiler (see `igslam_jax.commands.interrupt`).
-    """
-
-    def __init__(self, specs):
-        self._error: BaseException | None = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, args=(specs,), daemon=True)
-        self._thread.start()
-
-    def _run(self, specs) -> None:
-        try:
-            slam.precompile_finish(specs, stop=self._stop)
-        except BaseException as e:  # handed to the main thread by wait()
-            self._error = e
-
-    def wait(self) -> None:
-        self._thread.join()
-        if self._error is not None:
-            raise self._error
-
-    def stop(self) -> None:
-        """Compile no further program and wait for the one compiling to end."""
-        self._stop.set()
-        self._thread.join()
-
-    def __enter__(self) -> Precompile:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
 
 def _resolve_config(args):
@@ -213,7 +180,10 @@ def main(args: argparse.Namespace) -> int:
     bar = tqdm(total=n, initial=start, desc="slam", unit="frame", disable=args.no_progress)
     t_run = time.perf_counter()
     i, done, t_first = start, start, 0.0
-    with DeferredInterrupt() as interrupt, Precompile(slam.finish_specs(state)) as warm:
+    with (
+        DeferredInterrupt() as interrupt,
+        Precompile(slam.precompile_finish, slam.finish_specs(state)) as warm,
+    ):
         try:
             for i in range(start, n):
                 state, step_out = step(state, frames.track_input(i, t0))
@@ -241,7 +211,7 @@ def main(args: argparse.Namespace) -> int:
             if not initialized:
                 print(never_initialized(cfg, int(state.tracker.kf.count)), file=sys.stderr)
             checkpoint(n, t_track)
-            warm.wait()
+            warm.wait(None if args.no_progress else "compiling the finish programs")
             interrupt.check()
         except KeyboardInterrupt:
             bar.close()
@@ -256,7 +226,7 @@ def main(args: argparse.Namespace) -> int:
             raise
 
     t1 = time.perf_counter()
-    result = slam.finish(state, frames)
+    result = slam.finish(state, frames, progress=not args.no_progress)
     jax.block_until_ready(result.mapper)
     t_total = t_track + time.perf_counter() - t1
     # the results first: they stand whatever the evaluation finds
@@ -265,7 +235,11 @@ def main(args: argparse.Namespace) -> int:
     write_tum_trajectory(out / "keyframes.txt", result.timestamps[kf], result.c2w[kf])
     num_g = write_ply(out / "map.ply", jax.device_get(result.mapper.gaussians))
     t2 = time.perf_counter()
-    ev = slam.evaluate(result, frames, render_dir=out / "renders", skip=frames.bad)
+    if not initialized:
+        print(NO_MAP, file=sys.stderr)
+    ev = slam.evaluate(
+        result, frames, render_dir=out / "renders", skip=frames.bad, progress=not args.no_progress
+    )
     t_eval = time.perf_counter() - t2
     tm = ev["trajectory"]
     if tm["ate_error"]:

@@ -30,10 +30,14 @@ def postprocess(
     hyper: Hyper,
     *,
     cfg: MappingConfig,
-    iters: int,
+    iters: int | jax.Array,
     span: int = SCHEDULE_SPAN,
+    first: int | jax.Array = 0,
 ) -> MapperState:
-    """Run `iters` (static) refinement iterations on random single keyframes of `kfs`."""
+    """Run refinement iterations `first` .. `iters` - 1 (0-based; static or traced () int32)
+    on random single keyframes of `kfs`. Running 0..a then a..b gives the result of 0..b (the
+    PRNG key and the step count travel in the state): callers split a long refinement into
+    pieces to show progress."""
     h, w = kfs.shape
     g_max = state.gaussians.capacity
     start = hyper.lr_tau - span  # traced: the schedule position of step k is start + k - 1
@@ -53,4 +57,4 @@ def postprocess(
         new_g, opt = adam_step(g, grads, s.opt, group_lrs(start + k, hyper))
         return dataclasses.replace(s, gaussians=new_g, opt=opt, key=key)
 
-    return lax.fori_loop(0, iters, body, state)
+    return lax.fori_loop(first, iters, body, state)

@@ -8,19 +8,23 @@ after t; k0 when t is past the last keyframe):
 3. `filler_iters` operator steps, each followed by `ba_iters` motion-only GN iterations on the
    frame's pose alone (keyframes fixed).
 
-Frames are processed in chunks of `CHUNK` (vmapped, one compiled program for every chunk; the
-last chunk is padded). Keyframes keep their buffer pose. Host side: `fill_trajectory` reads the
-non-keyframes again from the dataset.
+Frames are processed in chunks of `CHUNK` (one compiled program for every chunk; the last chunk
+is padded). Keyframes keep their buffer pose. Host side: `fill_trajectory` reads the
+non-keyframes again from the dataset, the next chunk's images while the device fills the
+current one. A tracker that never initialised has nothing to match against (flat depth,
+unoptimised poses): `hold_trajectory` gives every frame its last keyframe's pose instead.
 """
 
 from __future__ import annotations
 
 import functools
+import threading
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as onp
+from tqdm import tqdm
 
 from igslam_jax.config import Hyper, SlamConfig
 from igslam_jax.geometry import lie, projective
@@ -129,10 +133,33 @@ def fill_chunk(
     return jax.lax.map(lambda a: one(*a), (images, frames))
 
 
-def fill_trajectory(state, dataset, params: Any, hyper: Hyper, *, cfg: SlamConfig) -> onp.ndarray:
+def precompile(
+    kf: KeyframeBuffer,
+    params: Any,
+    hyper: Hyper,
+    *,
+    cfg: SlamConfig,
+    stop: threading.Event | None = None,
+) -> None:
+    """Compile `fill_chunk` for this buffer's shapes without running it (`precompile.Precompile`
+    runs it in a thread while tracking does); `kf`, `params`, `hyper` may be
+    `jax.ShapeDtypeStruct` trees. Nothing is compiled once `stop` is set."""
+    if stop is not None and stop.is_set():
+        return
+    h, w = cfg.camera.H_out, cfg.camera.W_out
+    images = jax.ShapeDtypeStruct((CHUNK, h, w, 3), jnp.float32)
+    frames = jax.ShapeDtypeStruct((CHUNK,), jnp.int32)
+    fill_chunk.lower(kf, images, frames, params, hyper, cfg=cfg).compile()
+
+
+def fill_trajectory(
+    state, dataset, params: Any, hyper: Hyper, *, cfg: SlamConfig, progress: bool = False
+) -> onp.ndarray:
     """World→camera poses (N, 7) of every frame of `dataset` (host loop over chunks).
 
-    Keyframes take their buffer pose; only the other frames are read again and filled.
+    Keyframes take their buffer pose; only the other frames are read again and filled. The
+    images of the next chunk are read while the device fills the current one. `progress`
+    shows a tqdm bar over the filled frames.
     """
     n = len(dataset)
     out = onp.zeros((n, 7), onp.float32)
@@ -140,12 +167,36 @@ def fill_trajectory(state, dataset, params: Any, hyper: Hyper, *, cfg: SlamConfi
     out[kf_frame[valid]] = kf_poses[valid]
     todo = sorted(set(range(n)) - set(kf_frame[valid].tolist()))
     H, W = cfg.camera.H_out, cfg.camera.W_out
-    for start in range(0, len(todo), CHUNK):
-        idx = todo[start : start + CHUNK]
+    chunks = [todo[start : start + CHUNK] for start in range(0, len(todo), CHUNK)]
+
+    def read(idx: list[int]) -> onp.ndarray:
         images = onp.zeros((CHUNK, H, W, 3), onp.float32)
         for k, i in enumerate(idx):
             images[k] = dataset[i].image
+        return images
+
+    bar = tqdm(total=len(todo), desc="filler", unit="frame", disable=not progress)
+    images = read(chunks[0]) if chunks else None
+    for c, idx in enumerate(chunks):
         frames = onp.asarray(idx + [idx[-1]] * (CHUNK - len(idx)), onp.int32)
-        poses = onp.asarray(fill_chunk(state.kf, images, frames, params, hyper, cfg=cfg))
-        out[idx] = poses[: len(idx)]
+        poses = fill_chunk(state.kf, images, frames, params, hyper, cfg=cfg)  # dispatched
+        if c + 1 < len(chunks):
+            images = read(chunks[c + 1])  # while the device fills this chunk
+        out[idx] = onp.asarray(poses)[: len(idx)]
+        bar.update(len(idx))
+    bar.close()
     return out
+
+
+def hold_trajectory(state, n: int) -> onp.ndarray:
+    """World→camera poses (N, 7): every frame takes the pose of its last keyframe at or before
+    it (the first keyframe's before that), with no refinement; for a tracker that never
+    initialised, whose flat depths and unoptimised poses give the filler nothing to match."""
+    valid, kf_frame, kf_poses = jax.device_get((state.kf.valid, state.kf.frame, state.kf.poses))
+    frames, poses = kf_frame[valid], kf_poses[valid]
+    if len(frames) == 0:
+        return onp.asarray(lie.identity_poses(n))
+    order = onp.argsort(frames)
+    frames, poses = frames[order], poses[order]
+    slot = onp.clip(onp.searchsorted(frames, onp.arange(n), side="right") - 1, 0, None)
+    return onp.asarray(poses[slot], onp.float32)

@@ -15,8 +15,10 @@ Bad input never crashes and never leaves NaN in the state:
   under `LOST_MATCHED` of what their in-view pixels could match, is rolled back
   (`tracking_lost`) and tracking continues from the previous keyframes.
 
-`final_global_ba(state, ...)` runs the final global BA; `track_sequence` then fills the
-non-keyframe poses (`filler.fill_trajectory`) and returns every frame's camera→world pose.
+`track_sequence` runs the final global BA through the same compiled step (`FINAL_BA`: no
+frame), fills the non-keyframe poses (`filler.fill_trajectory`, compiled in a thread while the
+frames are tracked; `filler.hold_trajectory` when tracking never initialised) and returns every
+frame's camera→world pose, with a progress bar for each phase.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from tqdm import tqdm
 from igslam_jax.config import Hyper, SlamConfig, program_config
 from igslam_jax.errors import UserError
 from igslam_jax.geometry import lie, projective
+from igslam_jax.precompile import Precompile
 from igslam_jax.tracking import backend, filler, frontend, motion_filter, operator
 from igslam_jax.tracking.graph import init_edges
 from igslam_jax.tracking.state import TrackerState, init_keyframes, to_uint8
@@ -261,18 +264,6 @@ def track_step(
     return state, out
 
 
-def final_global_ba(
-    state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
-) -> TrackerState:
-    """Final global BA over every keyframe, when the buffer was initialised."""
-    return jax.lax.cond(
-        state.initialized,
-        lambda s: backend.global_ba(s, params, hyper, cfg=cfg),
-        lambda s: s,
-        state,
-    )
-
-
 @dataclasses.dataclass
 class TrackResult:
     """Host-side outcome of `track_sequence` (numpy).
@@ -282,7 +273,9 @@ class TrackResult:
         kf_frames: (K,) int frame index of each keyframe; kf_c2w: (K, 4, 4).
         state: final `TrackerState` (device arrays).
         metrics: counters and timings (plain Python numbers; `first_frame_seconds` is the
-            first step including its compilation, `fps_after_first` excludes it).
+            first step including its compilation, `fps_after_first` excludes it; `seconds`:
+            first_step, tracking (the other frames), global_ba, filler_compile_wait (the
+            filler's compilation still under way when the global BA ended), filler).
     """
 
     timestamps: onp.ndarray
@@ -293,8 +286,14 @@ class TrackResult:
     metrics: dict[str, Any]
 
 
+# `make_track_step`'s mode arguments: a frame to track, or no frame and the final global BA
+FRAME = dict(no_frame=onp.bool_(False), final_ba=onp.bool_(False))
+FINAL_BA = dict(no_frame=onp.bool_(True), final_ba=onp.bool_(True))
+
+
 def make_track_step(cfg: SlamConfig):
-    """`jax.jit` of `track_step` for one config (the state is donated)."""
+    """`jax.jit` of `track_step` for one config (the state is donated). Pass `**FRAME` or
+    `**FINAL_BA` on every call: the modes are traced, so both run one compiled program."""
     return jax.jit(functools.partial(track_step, cfg=cfg), donate_argnums=0)
 
 
@@ -306,7 +305,7 @@ def track_sequence(
     Args:
         cfg: static config; hyper: traced knobs; dataset: a `Dataset` (frames at the working
             resolution); params: droid parameters when `update_operator == "droid"`.
-        progress: show a tqdm bar.
+        progress: show a tqdm bar per phase (tracking, global BA, filler).
     """
     n = len(dataset)
     if n == 0:
@@ -315,27 +314,50 @@ def track_sequence(
     cfg = program_config(cfg)  # what the programs read: shared by runs that differ elsewhere
     step = make_track_step(cfg)
     stamps = onp.asarray(dataset.timestamps, onp.float64)
+    specs = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), state.kf)
+    warm = Precompile(functools.partial(filler.precompile, cfg=cfg), specs, params, hyper)
+    seconds: dict[str, float] = {}
     t_start = time.perf_counter()
-    bar = tqdm(range(n), desc="track", unit="frame", disable=not progress)
-    for i in bar:
-        frame = dataset[i]
-        img = onp.asarray(frame.image, onp.float32)
-        if img.shape != (cfg.camera.H_out, cfg.camera.W_out, 3):
-            raise UserError(
-                f"{frame.name or f'frame {i}'}: image is {img.shape}, expected "
-                f"({cfg.camera.H_out}, {cfg.camera.W_out}, 3)"
-            )
-        state, out = step(state, img, onp.float32(stamps[i] - stamps[0]), params, hyper)
-        if i == 0:
-            jax.block_until_ready(out)
-            t_first = time.perf_counter() - t_start  # the step's compilation, mostly
-        if progress and i % 10 == 0:
-            bar.set_postfix(kf=int(out["num_keyframes"]))
-    state = jax.jit(functools.partial(final_global_ba, cfg=cfg))(state, params, hyper)
-    jax.block_until_ready(state.kf.poses)
+    with warm:
+        bar = tqdm(range(n), desc="track", unit="frame", disable=not progress)
+        for i in bar:
+            frame = dataset[i]
+            img = onp.asarray(frame.image, onp.float32)
+            if img.shape != (cfg.camera.H_out, cfg.camera.W_out, 3):
+                raise UserError(
+                    f"{frame.name or f'frame {i}'}: image is {img.shape}, expected "
+                    f"({cfg.camera.H_out}, {cfg.camera.W_out}, 3)"
+                )
+            t = onp.float32(stamps[i] - stamps[0])
+            state, out = step(state, img, t, params, hyper, **FRAME)
+            if i == 0:
+                jax.block_until_ready(out)
+                seconds["first_step"] = time.perf_counter() - t_start  # mostly its compilation
+            if progress and i % 10 == 0:
+                bar.set_postfix(kf=int(out["num_keyframes"]))
+        jax.block_until_ready(state.kf.poses)
+        bar.close()
+        seconds["tracking"] = time.perf_counter() - t_start - seconds["first_step"]
+        t0 = time.perf_counter()
+        with tqdm(total=1, desc="global BA", unit="run", disable=not progress) as ba_bar:
+            blank = onp.zeros_like(img)
+            state, _ = step(state, blank, onp.float32(0.0), params, hyper, **FINAL_BA)
+            jax.block_until_ready(state.kf.poses)
+            ba_bar.update(1)
+        seconds["global_ba"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        # the filler's program, compiled while the frames were tracked
+        warm.wait("compiling the filler" if progress else None)
+        seconds["filler_compile_wait"] = time.perf_counter() - t0
     t_track = time.perf_counter() - t_start
-    poses = filler.fill_trajectory(state, dataset, params, hyper, cfg=cfg)
+    t0 = time.perf_counter()
+    if bool(state.initialized):
+        poses = filler.fill_trajectory(state, dataset, params, hyper, cfg=cfg, progress=progress)
+    else:  # flat depth, unoptimised poses: nothing for the filler to match against
+        poses = filler.hold_trajectory(state, n)
+    seconds["filler"] = time.perf_counter() - t0
     t_total = time.perf_counter() - t_start
+    t_first = seconds["first_step"]
 
     kf = jax.device_get(state.kf)
     k = int(kf.count)
@@ -351,6 +373,7 @@ def track_sequence(
         fps=n / t_total,
         fps_after_first=(n - 1) / max(t_total - t_first, 1e-9),
         compilations=int(step._cache_size()),
+        seconds=seconds,
     )
     return TrackResult(
         timestamps=stamps,

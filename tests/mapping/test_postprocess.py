@@ -65,6 +65,12 @@ def test_postprocess_lowers_loss_and_ignores_invalid_slots():
             assert bool(jnp.all(jnp.isfinite(x)))
     assert int(out.opt.count[0]) == 30 and int(out.opt.count[n]) == 0
 
+    # in pieces (what `slam.finish` does for its progress bar): 0..12 then 12..30, traced bounds
+    piece = jax.jit(lambda s, a, b: postprocess(s, kfs, hyper, cfg=CFG, iters=b, first=a))
+    split = piece(piece(st, jnp.int32(0), jnp.int32(12)), jnp.int32(12), jnp.int32(30))
+    np.testing.assert_allclose(split.gaussians.means, out.gaussians.means, rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(split.key, out.key)
+
 
 def test_position_lr_replays_the_last_span_of_the_schedule():
     """With colour/opacity/scale/quat lrs at 0 a first Adam step moves each mean by ~lr."""

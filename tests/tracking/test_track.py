@@ -9,9 +9,9 @@ import jax
 import numpy as onp
 import pytest
 
-from igslam_jax.config import load_config
+from igslam_jax.config import load_config, program_config
 from igslam_jax.data.synthetic import SyntheticDataset
-from igslam_jax.tracking import track
+from igslam_jax.tracking import filler, track
 
 OVERRIDES = [
     "camera.H=48", "camera.W=64", "camera.fx=48", "camera.fy=48", "camera.cx=31.5",
@@ -34,10 +34,10 @@ def run():
     seq = images[:18] + [images[17], blank, images[2], images[25], images[18]] + images[19:]
     state = track.init_tracker(cfg)
     hyper = cfg.hyper.to_hyper()
-    step = track.make_track_step(cfg)
+    step = track.make_track_step(program_config(cfg))  # the program of `track_sequence`
     outs = []
     for t, img in enumerate(seq):
-        state, out = step(state, img, onp.float32(t / 6.0), None, hyper)
+        state, out = step(state, img, onp.float32(t / 6.0), None, hyper, **track.FRAME)
         outs.append(jax.device_get(out))
         chex.assert_tree_all_finite(state.kf.poses)
     return step, state, outs
@@ -108,3 +108,27 @@ def test_previous_frame_becomes_keyframe_when_the_current_one_cannot_be_matched(
     assert int(kf.count) == 2
     onp.testing.assert_array_equal(kf.frame[:2], [0, 1])
     onp.testing.assert_array_equal(kf.images[1], onp.asarray(track.to_uint8(img1)))
+
+
+def test_track_sequence_final_ba_in_the_step_and_filler(monkeypatch):
+    """The final global BA runs through the per-frame program (one compilation in all), the
+    filler fills every frame, and a tracker that never initialised skips the filler."""
+    cfg = load_config(None, OVERRIDES)
+    ds = SyntheticDataset(cfg, cache_dir=None)
+    res = track.track_sequence(cfg, cfg.hyper.to_hyper(), ds, progress=False)
+    m = res.metrics
+    assert m["compilations"] == 1 and m["global_ba_runs"] >= 1
+    assert set(m["seconds"]) == {
+        "first_step", "tracking", "global_ba", "filler_compile_wait", "filler"
+    }  # fmt: skip
+    assert onp.all(onp.isfinite(res.c2w)) and len(res.c2w) == len(ds)
+    onp.testing.assert_array_equal(res.kf_c2w, res.c2w[res.kf_frames])
+
+    def never(*args, **kwargs):
+        raise AssertionError("the filler ran for a tracker that never initialised")
+
+    monkeypatch.setattr(filler, "fill_trajectory", never)
+    still = cfg.hyper.to_hyper(motion_thresh=100.0)
+    res = track.track_sequence(cfg, still, ds, progress=False)
+    assert not bool(res.state.initialized) and res.metrics["compilations"] == 1
+    onp.testing.assert_allclose(res.c2w, onp.broadcast_to(onp.eye(4), res.c2w.shape), atol=1e-6)
