@@ -329,7 +329,7 @@ def finish(
         return value
 
     def bar(desc: str, total: int, unit: str) -> tqdm:
-        return tqdm(total=total, desc=desc, unit=unit, disable=not progress)
+        return tqdm(total=total, desc=desc, unit=unit, disable=not progress or total == 0)
 
     state = jax.tree_util.tree_map(jnp.copy, state)  # the step donates; the caller keeps its own
     initialized = bool(state.tracker.initialized)

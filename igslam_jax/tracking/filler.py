@@ -175,7 +175,7 @@ def fill_trajectory(
             images[k] = dataset[i].image
         return images
 
-    bar = tqdm(total=len(todo), desc="filler", unit="frame", disable=not progress)
+    bar = tqdm(total=len(todo), desc="filler", unit="frame", disable=not progress or not todo)
     images = read(chunks[0]) if chunks else None
     for c, idx in enumerate(chunks):
         frames = onp.asarray(idx + [idx[-1]] * (CHUNK - len(idx)), onp.int32)
