@@ -3,7 +3,8 @@
 For every frame t with bracketing keyframes k0 (last keyframe at or before t) and k1 (first
 after t; k0 when t is past the last keyframe):
 
-1. initial pose by SE3 interpolation `exp(s·log(G_k1 G_k0⁻¹))·G_k0`, s = (t − t0)/(t1 − t0 + 1e-3);
+1. initial pose by SE3 interpolation `exp(s·log(G_k1 G_k0⁻¹))·G_k0`, s = (t − t0)/(t1 − t0 + 1e-3),
+   or past the last keyframe by constant velocity (`extrapolate`);
 2. edges k0 → t and k1 → t with the keyframes' depths, the frame's own features;
 3. `filler_iters` operator steps, each followed by `ba_iters` motion-only GN iterations on the
    frame's pose alone (keyframes fixed).
@@ -55,6 +56,16 @@ def bracket(kf: KeyframeBuffer, t: jax.Array) -> tuple[jax.Array, jax.Array, jax
     return k0, k1, jnp.clip(s, 0.0, 1.0)
 
 
+def extrapolate(kf: KeyframeBuffer, k0: jax.Array, t: jax.Array) -> jax.Array:
+    """Pose guess (7,) for frame t past keyframe slot k0: constant velocity from the keyframe
+    before k0, `exp(r · log(G_k0 G_prev⁻¹)) · G_k0` with r = (t − f_k0) / (f_k0 − f_prev),
+    at most one keyframe interval ahead (r ≤ 1); G_k0 itself when k0 is the first keyframe."""
+    prev = jnp.maximum(k0 - 1, 0)
+    f0, fp = kf.frame[k0].astype(jnp.float32), kf.frame[prev].astype(jnp.float32)
+    r = jnp.where(k0 > 0, jnp.clip((t - f0) / jnp.maximum(f0 - fp, 1.0), 0.0, 1.0), 0.0)
+    return lie.interpolate(kf.poses[prev], kf.poses[k0], 1.0 + r)
+
+
 def fill_frame(
     kf: KeyframeBuffer,
     feats: operator.FrameFeatures,
@@ -67,7 +78,11 @@ def fill_frame(
     """World→camera pose (7,) of frame t with features `feats` (no leading axis)."""
     tc = cfg.tracking
     k0, k1, s = bracket(kf, t)
-    pose0 = lie.interpolate(kf.poses[k0], kf.poses[k1], s)
+    pose0 = jnp.where(
+        k1 == k0,
+        extrapolate(kf, k0, t),
+        lie.interpolate(kf.poses[k0], kf.poses[k1], s),
+    )
     poses = jnp.stack([kf.poses[k0], kf.poses[k1], pose0])
     h, w = kf.disps.shape[1:]
     disps = jnp.stack([kf.disps[k0], kf.disps[k1], jnp.ones((h, w), kf.disps.dtype)])

@@ -37,7 +37,7 @@ from igslam_jax.config import Hyper, SlamConfig, program_config
 from igslam_jax.errors import UserError
 from igslam_jax.geometry import lie, projective
 from igslam_jax.precompile import Precompile
-from igslam_jax.tracking import backend, filler, frontend, motion_filter, operator
+from igslam_jax.tracking import backend, depth_warp, filler, frontend, motion_filter, operator
 from igslam_jax.tracking.graph import init_edges
 from igslam_jax.tracking.state import TrackerState, init_keyframes, to_uint8
 
@@ -189,15 +189,22 @@ def track_step(
 
     def add_keyframe(st: TrackerState) -> tuple[TrackerState, jax.Array]:
         kf = frontend.insert_keyframe(st.kf, new_feats, to_uint8(new_image), new_tstamp, new_frame)
+
         # Once the keyframes have depth, start the new one at its motion-only pose against the
-        # last keyframe (as the trajectory filler does), not at the last keyframe's pose: its
+        # last keyframe (as the trajectory filler does), not at the last keyframe's pose, and at
+        # the last keyframe's depth seen from there (`depth_warp`), not at a constant: its
         # edges then start near their targets, well inside the matcher's capture range.
-        pose = jax.lax.cond(
-            st.initialized,
-            lambda: filler.fill_frame(st.kf, new_feats, new_frame, params, hyper, cfg=cfg),
-            lambda: kf.poses[count],
+        def guess():
+            pose = filler.fill_frame(st.kf, new_feats, new_frame, params, hyper, cfg=cfg)
+            disp = depth_warp.warp_disparity(
+                kf.poses[last], kf.disps[last], pose, kf.intrinsics, kf.disps[count, 0, 0]
+            )
+            return pose, disp
+
+        pose, disp = jax.lax.cond(st.initialized, guess, lambda: (kf.poses[count], kf.disps[count]))
+        kf = dataclasses.replace(
+            kf, poses=kf.poses.at[count].set(pose), disps=kf.disps.at[count].set(disp)
         )
-        kf = dataclasses.replace(kf, poses=kf.poses.at[count].set(pose))
         st = dataclasses.replace(st, kf=kf)
         n = kf.count
 

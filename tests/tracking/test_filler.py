@@ -43,6 +43,22 @@ def test_bracket_matches_searchsorted(frames):
         assert float(gs) == pytest.approx(s, abs=1e-6)
 
 
+def test_extrapolate_is_constant_velocity_at_most_one_interval_ahead():
+    """Keyframes at frames 2 and 6 on a constant-twist path G(f) = exp(f·ξ)·G0: the guess for
+    frame 8 is G(8) exactly, frame 20 stops at G(10) (one interval ahead), and a first keyframe
+    has nothing to extrapolate from."""
+    xi = jnp.asarray([0.01, -0.02, 0.03, 0.02, -0.01, 0.015])
+    g0 = lie.exp(jnp.asarray([0.1, 0.2, -0.3, 0.05, 0.1, -0.2]))
+    path = lambda f: lie.compose(lie.exp(f * xi), g0)  # noqa: E731
+    kf = _kf_with_frames([2, 6])
+    kf = frontend._replace(kf, poses=kf.poses.at[0].set(path(2.0)).at[1].set(path(6.0)))
+    for t, want in ((8, 8.0), (20, 10.0), (6, 6.0)):
+        got = filler.extrapolate(kf, jnp.asarray(1), jnp.asarray(t))
+        onp.testing.assert_allclose(lie.as_matrix(got), lie.as_matrix(path(want)), atol=1e-5)
+    first = filler.extrapolate(kf, jnp.asarray(0), jnp.asarray(5))
+    onp.testing.assert_allclose(lie.as_matrix(first), lie.as_matrix(path(2.0)), atol=1e-6)
+
+
 def test_fill_frame_refines_interpolated_pose():
     cfg = load_config(
         None,
