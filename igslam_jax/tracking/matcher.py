@@ -21,7 +21,9 @@ keeping per pixel the result with the higher NCC. On the synthetic scene it does
 pyramidal LK (experiments/matcher_options.py), so it is off by default.
 
 Confidence = in-view mask · texture (smallest eigenvalue of the level-0 LK normal matrix) ·
-photometric agreement (zero-mean NCC of the final window), optionally · forward–backward
+uniqueness (`matcher_features.uniqueness`: no weight for a window that has a copy of itself
+within LK's fine capture range) · photometric agreement (zero-mean NCC of the final window),
+optionally · forward–backward
 consistency (`forward_backward=True`: LK from the target back into i must land on the grid
 pixel). Both channels get the same weight.
 
@@ -37,11 +39,14 @@ from igslam_jax.geometry.camera import pixel_grid
 from igslam_jax.tracking.corr import corr_lookup, corr_pyramid
 from igslam_jax.tracking.matcher_features import (
     GRID,
+    LK_RADIUS,
     MatcherFeatures,
+    center,
     from_level,
     matcher_features,
     sample_windows,
     to_level,
+    window_weights,
 )
 
 __all__ = [
@@ -96,15 +101,6 @@ def _search(feat_i: MatcherFeatures, feat_j: MatcherFeatures, coords: jax.Array)
     return coords
 
 
-def _window_weights(radius: int, dtype) -> jax.Array:
-    """Normalised Gaussian weights (P²,) of the P × P window, P = 2r+1, row-major (y, x)."""
-    o = jnp.arange(-radius, radius + 1, dtype=dtype)
-    sigma = 0.6 * radius + 0.5
-    g = jnp.exp(-0.5 * (o / sigma) ** 2)
-    wts = (g[:, None] * g[None, :]).reshape(-1)
-    return wts / wts.sum()
-
-
 def texture_scale(height: int, width: int) -> float:
     """The λ_min of half texture confidence for an H × W working image.
 
@@ -122,19 +118,15 @@ def _template(img: jax.Array, src: jax.Array, radius: int):
         window weights (P²,), template (n, P²), gradients gx, gy (n, P²) and the normal-matrix
         entries hxx, hxy, hyy (n,), P = 2r+1.
     """
-    wts = _window_weights(radius, src.dtype)
+    wts = window_weights(radius, src.dtype)
     p = 2 * radius + 1
     t_ext = sample_windows(img, src, radius + 1)
     tmpl = t_ext[:, 1:-1, 1:-1].reshape(-1, p * p)
     gx = 0.5 * (t_ext[:, 1:-1, 2:] - t_ext[:, 1:-1, :-2]).reshape(-1, p * p)
     gy = 0.5 * (t_ext[:, 2:, 1:-1] - t_ext[:, :-2, 1:-1]).reshape(-1, p * p)
-    tmpl, gx, gy = (_center(a, wts) for a in (tmpl, gx, gy))
+    tmpl, gx, gy = (center(a, wts) for a in (tmpl, gx, gy))
     hxx, hxy, hyy = (jnp.sum(wts * a * b, -1) for a, b in ((gx, gx), (gx, gy), (gy, gy)))
     return wts, tmpl, gx, gy, (hxx, hxy, hyy)
-
-
-def _center(a: jax.Array, wts: jax.Array) -> jax.Array:
-    return a - jnp.sum(a * wts, -1, keepdims=True)
 
 
 def smallest_eigenvalue(hess) -> jax.Array:
@@ -155,11 +147,12 @@ def _texture_confidence(hess, height: int, width: int) -> jax.Array:
     return lam / (lam + texture_scale(height, width))
 
 
-def texture_weight(feat: MatcherFeatures, radius: int = 5) -> jax.Array:
+def texture_weight(feat: MatcherFeatures, radius: int = LK_RADIUS) -> jax.Array:
     """Confidence a perfect match of each grid pixel of this frame would get (h, w, 2).
 
-    The texture factor of `matcher_update`'s weight alone (its photometric factor is 1 for an
-    exact match and it is inside the image): what the frame's own texture allows.
+    The texture and uniqueness factors of `matcher_update`'s weight alone (its photometric
+    factor is 1 for an exact match and it is inside the image): what the frame's own texture
+    allows.
 
     Args:
         feat: one frame's `MatcherFeatures` (no leading axis).
@@ -169,7 +162,7 @@ def texture_weight(feat: MatcherFeatures, radius: int = 5) -> jax.Array:
     h, w = hgt // GRID, wid // GRID
     src = GRID * pixel_grid(h, w, gray.dtype).reshape(-1, 2)
     *_, hess = _template(gray, src, radius)
-    conf = _texture_confidence(hess, hgt, wid).reshape(h, w, 1)
+    conf = _texture_confidence(hess, hgt, wid).reshape(h, w, 1) * feat.unique[..., None]
     return jnp.repeat(conf, 2, -1)
 
 
@@ -192,7 +185,7 @@ def _lk_level(
     det = jnp.maximum(hxx * hyy - hxy**2, 0.0) + DET_REG * (hxx + hyy) ** 2 + _EPS**2
 
     def warped(d):
-        return _center(sample_windows(img_j, d, radius).reshape(-1, p * p), wts)
+        return center(sample_windows(img_j, d, radius).reshape(-1, p * p), wts)
 
     def gauss_newton(_, d):
         res = warped(d) - tmpl
@@ -285,7 +278,7 @@ def matcher_update(
     fresh: jax.Array | None = None,
     *,
     search: bool = False,
-    radius: int = 5,
+    radius: int = LK_RADIUS,
     iters: int = 4,
     forward_backward: bool = False,
 ) -> tuple[jax.Array, jax.Array]:
@@ -338,6 +331,7 @@ def matcher_update(
         ncc = jnp.where(better, ncc_s, ncc)
 
     conf = _texture_confidence((hess[..., 0], hess[..., 1], hess[..., 2]), hgt, wid)
+    conf = conf * feat_i.unique.reshape(e, -1)
     conf = conf * jnp.clip((ncc - NCC_FLOOR) / (1 - NCC_FLOOR), 0.0, 1.0)
     inside = (
         (dst[..., 0] >= radius)

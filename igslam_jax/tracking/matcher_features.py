@@ -33,6 +33,9 @@ WINDOW_MARGIN = 16  # px outside the image where `sample_windows` is exact
 COARSEST_SIZE = 12  # smallest short side (px) of the coarsest pyramid level
 MIN_LEVELS = 4  # at least down to 1/8 (the grid's own scale)
 _DESC_FLOOR = 0.02  # contrast floor of the normalisation (flat patches correlate weakly)
+LK_RADIUS = 5  # LK window half-size r: windows of (2r+1)² px at every pyramid level
+UNIQUE_RADII = (6.0, 8.0, 10.0, 12.0, 14.0, 16.0)  # px: offsets (8 directions) of the self-test
+UNIQUE_NCC = (0.9, 0.98)  # self-NCC from which a window loses weight, and at which it has none
 _LUMA = (0.299, 0.587, 0.114)
 
 
@@ -48,11 +51,14 @@ class MatcherFeatures:
             level l (the source side of a correlation).
         desc_cells: tuple of S arrays (⌈h / 2^l⌉, ⌈w / 2^l⌉, 49): the same descriptors at the
             centres of the level-l cells of 2^l × 2^l grid pixels (the target side).
+        unique: (h, w) in [0, 1]: how unambiguous each grid pixel's level-0 LK window is
+            (`uniqueness`).
     """
 
     gray: tuple[jax.Array, ...]
     desc: tuple[jax.Array, ...]
     desc_cells: tuple[jax.Array, ...]
+    unique: jax.Array
 
 
 def to_level(x: jax.Array, level: int) -> jax.Array:
@@ -95,6 +101,53 @@ def sample_windows(img: jax.Array, centers: jax.Array, radius: int) -> jax.Array
     return (1 - fy) * ((1 - fx) * block[:, :-1, :-1] + fx * block[:, :-1, 1:]) + fy * (
         (1 - fx) * block[:, 1:, :-1] + fx * block[:, 1:, 1:]
     )
+
+
+def window_weights(radius: int, dtype) -> jax.Array:
+    """Normalised Gaussian weights (P²,) of the P × P window, P = 2r+1, row-major (y, x)."""
+    o = jnp.arange(-radius, radius + 1, dtype=dtype)
+    sigma = 0.6 * radius + 0.5
+    g = jnp.exp(-0.5 * (o / sigma) ** 2)
+    wts = (g[:, None] * g[None, :]).reshape(-1)
+    return wts / wts.sum()
+
+
+def center(a: jax.Array, wts: jax.Array) -> jax.Array:
+    """Windows (n, P²) minus their weighted means."""
+    return a - jnp.sum(a * wts, -1, keepdims=True)
+
+
+def uniqueness(gray: jax.Array, radius: int = LK_RADIUS) -> jax.Array:
+    """How unambiguous each grid pixel's LK window is (h, w) in [0, 1].
+
+    A window that looks like a copy of itself a few pixels away (repeated texture: tiles,
+    stripes, a fence) can be matched to the wrong copy with full photometric agreement, and
+    nothing in the match itself tells. So the window is compared, in its own image, with the
+    windows at `UNIQUE_RADII` px in 8 directions; the largest zero-mean NCC s gives
+    1 − (s − a) / (b − a) clipped to [0, 1], (a, b) = `UNIQUE_NCC`. The offsets start past the
+    shifts where any smooth window still correlates with itself, and reach the capture range of
+    LK's finest levels. A straight edge is self-similar along itself too: the texture factor
+    already gives it no weight.
+
+    Args:
+        gray: (H, W) level-0 grayscale image; the grid pixel (u, v) sits at (8u, 8v).
+    """
+    h, w = gray.shape[0] // GRID, gray.shape[1] // GRID
+    ys, xs = jnp.meshgrid(jnp.arange(h), jnp.arange(w), indexing="ij")
+    src = GRID * jnp.stack([xs, ys], -1).reshape(-1, 2).astype(gray.dtype)  # (n, 2)
+    angle = jnp.arange(8, dtype=gray.dtype) * (jnp.pi / 4)
+    ring = jnp.stack([jnp.cos(angle), jnp.sin(angle)], -1)  # (8, 2)
+    offsets = (jnp.asarray(UNIQUE_RADII, gray.dtype)[:, None, None] * ring).reshape(-1, 2)
+    wts = window_weights(radius, gray.dtype)
+    p = 2 * radius + 1
+    centers = jnp.concatenate([src, (src[None] + offsets[:, None]).reshape(-1, 2)])
+    windows = center(sample_windows(gray, centers, radius).reshape(-1, p * p), wts)
+    tmpl, other = windows[: len(src)], windows[len(src) :].reshape(len(offsets), len(src), -1)
+    num = jnp.sum(wts * tmpl * other, -1)  # (offsets, n)
+    den = jnp.sqrt(jnp.sum(wts * tmpl**2, -1) * jnp.sum(wts * other**2, -1)) + 1e-20
+    best = jnp.max(num / den, axis=0)
+    lo, hi = UNIQUE_NCC
+    return jnp.clip((hi - best) / (hi - lo), 0.0, 1.0).reshape(h, w)
 
 
 def _gaussian_blur(img: jax.Array, sigma: float) -> jax.Array:
@@ -153,7 +206,9 @@ def matcher_features(
         ys = GRID * from_level(jnp.arange(-(-h // 2**lvl)), lvl)  # level-l cell centres
         xs = GRID * from_level(jnp.arange(-(-w // 2**lvl)), lvl)
         tgt.append(_descriptors(blurred, ys, xs, lvl))
-    return MatcherFeatures(gray=tuple(pyr), desc=tuple(src), desc_cells=tuple(tgt))
+    return MatcherFeatures(
+        gray=tuple(pyr), desc=tuple(src), desc_cells=tuple(tgt), unique=uniqueness(gray)
+    )
 
 
 def _descriptors(blurred: jax.Array, ys: jax.Array, xs: jax.Array, level: int) -> jax.Array:

@@ -153,6 +153,31 @@ def test_refinement_from_a_close_start_keeps_it_across_a_depth_edge():
     assert wx.mean() > 0.3
 
 
+def test_repeated_texture_gets_no_weight_where_a_wrong_copy_matches():
+    """Left half: a smooth random texture; right half: a 10-px tile repeated. Frame j moves
+    everything 13 px left. LK from zero motion can land on a copy 10 px from the truth there
+    with a perfect photometric match; such pixels must carry no weight, and the unique half
+    keeps its weight and accuracy."""
+    rng = onp.random.default_rng(4)
+    big = cv2.resize(rng.uniform(size=(26, 40)).astype(onp.float32), (160, 104), cv2.INTER_CUBIC)
+    tile = cv2.resize(onp.tile(rng.uniform(size=(4, 4)).astype(onp.float32), (3, 3)), (30, 30))
+    canvas = big.copy()
+    canvas[:, 80:] = onp.tile(tile[10:20, 10:20], (11, 8))[:104, :80]
+    rgb = onp.repeat(canvas[..., None], 3, -1)
+    im_i, im_j = rgb[4:100, :128], rgb[4:100, 13:141]  # 96 x 128, shift 13 px
+    fi, fj = (_batch(_features(jnp.asarray(im))) for im in (im_i, im_j))
+    grid = _grid(12, 16)
+    delta, weight = _update(fi, fj, jnp.asarray(grid[None]), jnp.ones(1, bool))
+    err = onp.linalg.norm(GRID * onp.asarray(delta[0]) - onp.array([-13.0, 0.0]), axis=-1)
+    wx = onp.asarray(weight[0, ..., 0])
+    u = GRID * grid[..., 0]
+    tiled = (u >= 88) & (u <= 112)  # window wholly on the tiles in both frames
+    unique = (u >= 16) & (u <= 56)
+    assert wx[tiled].max() < 0.05
+    assert wx[unique].mean() > 0.3
+    assert onp.median(err[unique]) < 0.25
+
+
 def test_out_of_view_start_gets_zero_weight(frames):
     feat = _features(jnp.asarray(frames[0].image))
     h, w = (s // GRID for s in feat.gray[0].shape)
@@ -264,10 +289,14 @@ def test_texture_and_flow_do_not_depend_on_image_contrast(frames):
         fi = matcher_features(0.5 + c * (img - 0.5))
         fj = matcher_features(0.5 + c * (jnp.asarray(frames[1].image) - 0.5))
         delta, weight = _update(_batch(fi), _batch(fj), grid, jnp.ones(1, bool))
-        outs.append((onp.asarray(delta), onp.asarray(weight), onp.asarray(texture_weight(fi))))
-    (d1, w1, t1), (d2, w2, t2) = outs
+        unique = onp.asarray(fi.unique)[..., None]
+        texture = onp.asarray(texture_weight(fi)) / onp.maximum(unique, 1e-9)
+        outs.append((onp.asarray(delta), onp.asarray(weight), texture, unique))
+    (d1, w1, t1, u1), (d2, w2, t2, u2) = outs
     assert t2.min() >= 0.0 and w2.min() >= 0.0
     onp.testing.assert_allclose(d2, d1, atol=0.02)  # grid px
+    onp.testing.assert_allclose(u2, u1, atol=1e-3)  # the self-similarity is an NCC too
+    t1, t2 = (onp.where(u1 > 0.01, t, 0.0) for t in (t1, t2))
     # λ / (λ + s) with λ 400x smaller: equal to the full-contrast one at s / 400
     lam1 = t1 / (1 - t1 + 1e-12)  # λ / s
     lam2 = t2 / (1 - t2 + 1e-12)
