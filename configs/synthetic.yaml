@@ -49,6 +49,7 @@ mapping:
   # The fr1_xyz path sees more of the room than the map reaches in 16384 slots (4.1k insertions
   # dropped in `igslam run`), hence 24576.
   g_max: 24576
+  g_start: 24576               # one capacity bucket: the map fills most of it (no recompile)
   mask_kernel: 8
   k_tile: 256
   pyramid_scales: [1.0]

@@ -60,17 +60,12 @@ def decay_problem(dtype=jnp.float32):
     from igslam_jax.config import load_config
     from igslam_jax.data.synthetic import SyntheticDataset
     from igslam_jax.mapping.mapper import init_mapper, map_keyframe
-    from igslam_jax.mapping.sequence import keyframe_data
+    from igslam_jax.mapping.sequence import ground_truth_keyframes
 
     cfg = load_config(None, TINY)
     ds = SyntheticDataset(cfg, cache_dir=None)
     frames = [ds[i] for i in (0, 4, 8)]
-    kfs = keyframe_data(
-        onp.stack([f.image for f in frames]),
-        onp.stack([f.gt_depth for f in frames]),
-        onp.stack([onp.linalg.inv(f.gt_pose) for f in frames]).astype(onp.float32),
-        frames[0].intrinsics.astype(onp.float32),
-    )
+    kfs = ground_truth_keyframes(frames)
     with jax.enable_x64(False):  # the mapper cycle itself runs in float32
         hyper = cfg.hyper.to_hyper()
         state = init_mapper(cfg.mapping, 3, jax.random.PRNGKey(0))

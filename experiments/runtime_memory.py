@@ -65,7 +65,7 @@ def main() -> None:
     t_all = time.perf_counter()
     for i in range(n):
         t0 = time.perf_counter()
-        state, out = step(state, slam.frame_input(ds[i], ds.timestamps[0]))
+        state, out = step(slam.fit_capacity(state), slam.frame_input(ds[i], ds.timestamps[0]))
         out = jax.device_get(out)  # blocks: the frame is done
         times.append(time.perf_counter() - t0)
         ran = int(state.tracker.metrics["global_ba_runs"])

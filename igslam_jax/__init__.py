@@ -7,8 +7,8 @@ Public API::
     cfg = igslam_jax.resolve_camera(cfg, dataset)  # the camera the reader settled on
     state = igslam_jax.init_state(cfg, cfg.hyper.to_hyper())
     step = igslam_jax.make_step()                  # jax.jit(slam_step), state donated
-    for frame in dataset:
-        state, out = step(state, igslam_jax.frame_input(frame))
+    for frame in dataset:                          # fit_capacity: grow the Gaussian buffer
+        state, out = step(igslam_jax.fit_capacity(state), igslam_jax.frame_input(frame))
     result = igslam_jax.finish(state, dataset)
     metrics = igslam_jax.evaluate(result, dataset)
 """
@@ -24,6 +24,7 @@ __all__ = [
     "init_state",
     "slam_step",
     "make_step",
+    "fit_capacity",
     "frame_input",
     "finish",
     "evaluate",
@@ -36,6 +37,7 @@ _LAZY = {
     "init_state": "igslam_jax.slam",
     "slam_step": "igslam_jax.slam",
     "make_step": "igslam_jax.slam",
+    "fit_capacity": "igslam_jax.slam",
     "frame_input": "igslam_jax.slam",
     "finish": "igslam_jax.slam",
     "evaluate": "igslam_jax.slam",

@@ -160,6 +160,7 @@ class MappingConfig:
 
     backend: str = "auto"  # auto (pallas on GPU, reference on CPU) | reference | pallas
     g_max: int = 200_000  # G_MAX: Gaussian capacity
+    g_start: int = 16_384  # first capacity bucket; it doubles up to g_max as the map grows
     k_tile: int = 256  # K_TILE: static candidates per 16x16 tile (reference backend)
     tile: int = 16
     near: float = 0.01  # near plane (m)

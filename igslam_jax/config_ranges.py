@@ -87,6 +87,7 @@ RANGES: dict[str, Bound] = {
     "tracking.robust_k": NONNEGATIVE,
     # mapping capacities, windows, schedules and thresholds
     "mapping.g_max": AT_LEAST_1,
+    "mapping.g_start": AT_LEAST_1,
     "mapping.k_tile": AT_LEAST_1,
     "mapping.tile": AT_LEAST_1,
     "mapping.near": POSITIVE,

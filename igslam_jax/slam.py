@@ -1,7 +1,8 @@
 """IG-SLAM end to end: `init_state` -> `slam_step` per frame -> `finish` -> `evaluate`.
 
 `slam_step(state, frame)` is pure and jittable as a whole (`make_step` jits it with the state
-donated; it compiles once per run): it tracks the frame (`tracking.track.track_step`) and then,
+donated; it compiles once per capacity bucket of the Gaussian buffer, which `fit_capacity` grows
+between steps): it tracks the frame (`tracking.track.track_step`) and then,
 when a keyframe is ready, runs one mapping cycle (`mapping.mapper.map_keyframe`) under
 `lax.cond`. The keyframe handed to the mapper is the oldest unmapped one among slots
 0..count-2: the official code maps the second-newest keyframe, because the newest one can still
@@ -42,6 +43,7 @@ from tqdm import tqdm
 from igslam_jax.config import Hyper, SlamConfig, program_config
 from igslam_jax.errors import UserError
 from igslam_jax.geometry import lie
+from igslam_jax.mapping.capacity import fit_mapper, grow_mapper
 from igslam_jax.mapping.mapper import KeyframeData, MapperState, init_mapper, map_keyframe
 from igslam_jax.mapping.mapper import metrics_of as mapper_metrics
 from igslam_jax.mapping.postprocess import postprocess
@@ -208,8 +210,23 @@ def slam_step(state: SlamState, frame: FrameInput) -> tuple[SlamState, dict[str,
 
 
 def make_step():
-    """`jax.jit(slam_step)` with the state donated (one compilation per config)."""
+    """`jax.jit(slam_step)` with the state donated (one compilation per config and capacity
+    bucket: call `fit_capacity` before each step)."""
     return jax.jit(slam_step, donate_argnums=0)
+
+
+def fit_capacity(state: SlamState) -> SlamState:
+    """Host side, before a step: the state with its Gaussian buffer grown to the capacity
+    bucket the step's mapping cycle may need (`mapping.capacity`; the same state, and no new
+    compilation, inside a bucket)."""
+    height, width = state.tracker.kf.images.shape[1:3]
+    mapper = fit_mapper(state.mapper, state.cfg.mapping, height, width)
+    return state if mapper is state.mapper else dataclasses.replace(state, mapper=mapper)
+
+
+def with_capacity(state: SlamState, capacity: int) -> SlamState:
+    """The state with its Gaussian buffer grown to `capacity` slots (a checkpoint's template)."""
+    return dataclasses.replace(state, mapper=grow_mapper(state.mapper, capacity))
 
 
 POST_CHUNK = 100  # post-processing iterations per call (the progress bar's step)
@@ -341,7 +358,7 @@ def finish(
     remaining = count - int(state.next_map) if initialized else 0
     with bar("map remaining", remaining, "kf") as b:
         for _ in range(remaining):  # one cycle per step, the newest keyframe included
-            state, _ = step(state, _no_frame(cfg, MAP_ONLY))
+            state, _ = step(fit_capacity(state), _no_frame(cfg, MAP_ONLY))
             jax.block_until_ready(state.next_map)
             b.update(1)
     tracker, mapper = state.tracker, lap("map_remaining", state.mapper)

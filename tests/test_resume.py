@@ -10,10 +10,11 @@ import pytest
 from slam_tiny import TINY
 
 from igslam_jax import slam
+from igslam_jax.commands.run import _resumed
 from igslam_jax.config import load_config
 from igslam_jax.data.synthetic import SyntheticDataset
 from igslam_jax.errors import UserError
-from igslam_jax.io.checkpoint import load_checkpoint, save_checkpoint
+from igslam_jax.io.checkpoint import load_checkpoint, read_latest_checkpoint, save_checkpoint
 
 
 def _steps(step, state, ds, frames):
@@ -50,3 +51,19 @@ def test_resume_is_bit_identical(tmp_path):
     other = load_config(None, [*TINY, "mapping.g_max=2000"])
     with pytest.raises(UserError, match="ck.npz"):
         load_checkpoint(tmp_path / "ck.npz", slam.init_state(other, other.hyper.to_hyper()))
+
+
+def test_resume_restores_a_grown_buffer(tmp_path):
+    """`igslam run --resume`: a checkpoint whose Gaussian buffer grew past the first capacity
+    bucket restores into the fresh (first-bucket) state of its config."""
+    cfg = load_config(None, [*TINY, "mapping.g_start=1000"])
+    hyper = cfg.hyper.to_hyper()
+    grown = slam.with_capacity(slam.init_state(cfg, hyper), 2000)
+    save_checkpoint(tmp_path / "ck.npz", grown, {"next_frame": 3})
+    saved = read_latest_checkpoint(tmp_path / "ck.npz")
+    restored = _resumed(saved, slam.init_state(cfg, hyper), tmp_path)
+    assert restored.mapper.gaussians.capacity == 2000
+    for a, b in zip(
+        jax.tree_util.tree_leaves(grown), jax.tree_util.tree_leaves(restored), strict=True
+    ):
+        onp.testing.assert_array_equal(onp.asarray(a), onp.asarray(b))

@@ -65,6 +65,7 @@ from igslam_jax.io.rundir import (
     write_metrics,
 )
 from igslam_jax.io.trajectory import write_tum_trajectory
+from igslam_jax.mapping.capacity import bucket
 from igslam_jax.precompile import Precompile
 from igslam_jax.viewer.live import add_viewer_arguments, start_live_viewer
 
@@ -123,6 +124,11 @@ def _saved_checkpoint(out: Path) -> SavedCheckpoint:
 def _resumed(saved: SavedCheckpoint, template, out: Path):
     """The state of `saved` (in the structure of `template`); a damaged newest generation is
     moved aside (so that the next checkpoint does not push the good one out), with a warning."""
+    # the buffer may have grown past the template's first capacity bucket (mapping.capacity)
+    grown = [x.shape[0] for k, x in saved.arrays.items() if k.endswith(".mapper.gaussians.valid")]
+    cap = grown[0] if grown else 0
+    if cap > template.mapper.gaussians.capacity and bucket(template.cfg.mapping, cap) == cap:
+        template = slam.with_capacity(template, cap)
     state = restore_checkpoint(saved, template)
     if saved.note:
         ckpt = out / CHECKPOINT
@@ -186,7 +192,7 @@ def main(args: argparse.Namespace) -> int:
     ):
         try:
             for i in range(start, n):
-                state, step_out = step(state, frames.track_input(i, t0))
+                state, step_out = step(slam.fit_capacity(state), frames.track_input(i, t0))
                 if viewer is not None:
                     viewer.update(state, step_out, i)
                 if i == start:

@@ -8,6 +8,9 @@ free slots (cumsum ranks + scatter, candidates beyond the free capacity are drop
 counted), clone/split are insertions of copies/children, prune clears `valid` and restores the
 filler. Each returns a `written` mask (G_MAX,) of the slots it (re)allocated, so the optimiser
 can reset their moments (a reused slot must not inherit the previous Gaussian's Adam state).
+`grow` appends free slots (the host enlarges the capacity between mapping cycles): insertion
+fills the same slots in the same order and densification draws its noise per slot, so a map in a
+grown buffer is the map a buffer of the final capacity would hold.
 """
 
 from __future__ import annotations
@@ -51,6 +54,12 @@ def empty_gaussians(g_max: int, dtype=jnp.float32) -> GaussianBuffer:
         valid=jnp.zeros((g_max,), bool),
         kf_id=jnp.full((g_max,), -1, jnp.int32),
     )
+
+
+def grow(buf: GaussianBuffer, capacity: int) -> GaussianBuffer:
+    """The buffer with free slots appended up to `capacity` (>= buf.capacity, static)."""
+    extra = empty_gaussians(capacity - buf.capacity, buf.means.dtype)
+    return jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y]), buf, extra)
 
 
 def _select(mask: jax.Array, a: GaussianBuffer, b: GaussianBuffer) -> GaussianBuffer:
@@ -130,8 +139,9 @@ def densify(
     clone = clone & buf.valid & ~split
     scales = jnp.exp(buf.log_scales)
     rot = quat_to_rotmat(buf.quats)  # (G, 3, 3)
-    eps = jax.random.normal(key, (2,) + buf.means.shape, buf.means.dtype) * scales
-    offsets = jnp.einsum("gij,kgj->kgi", rot, eps)  # (2, G, 3)
+    # drawn slot-major: slot g's noise does not depend on the capacity (see `grow`)
+    eps = jax.random.normal(key, (buf.capacity, 2, 3), buf.means.dtype) * scales[:, None]
+    offsets = jnp.einsum("gij,gkj->kgi", rot, eps)  # (2, G, 3)
     child_scales = buf.log_scales - jnp.log(1.6)
 
     first = dataclasses.replace(buf, means=buf.means + offsets[0], log_scales=child_scales)

@@ -100,9 +100,9 @@ INSERT_MASKS = ("all", "uncovered")
 
 
 def init_mapper(cfg: MappingConfig, kf_max: int, key: jax.Array) -> MapperState:
-    """An empty map with capacity `cfg.g_max` for `kf_max` keyframe slots (`cfg` was checked by
-    `config.validate` when it was loaded)."""
-    g = gs.empty_gaussians(cfg.g_max)
+    """An empty map for `kf_max` keyframe slots, in the first capacity bucket min(g_start,
+    g_max) (capacity.py grows it; `cfg` was checked by `config.validate` when it was loaded)."""
+    g = gs.empty_gaussians(min(cfg.g_start, cfg.g_max))
 
     def zero():
         return jnp.zeros((), jnp.int32)
@@ -114,8 +114,8 @@ def init_mapper(cfg: MappingConfig, kf_max: int, key: jax.Array) -> MapperState:
         window=jnp.zeros((cfg.window_size,), jnp.int32),
         window_valid=jnp.zeros((cfg.window_size,), bool),
         mapped=jnp.zeros((kf_max,), bool),
-        grad_accum=jnp.zeros((cfg.g_max,), jnp.float32),
-        denom=jnp.zeros((cfg.g_max,), jnp.float32),
+        grad_accum=jnp.zeros((g.capacity,), jnp.float32),
+        denom=jnp.zeros((g.capacity,), jnp.float32),
         key=key,
         overflow_insert=zero(),
         overflow_densify=zero(),

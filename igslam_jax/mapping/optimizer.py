@@ -48,6 +48,15 @@ def adam_init(g: GaussianBuffer) -> AdamState:
     return AdamState(mu=zeros(), nu=zeros(), count=jnp.zeros((g.capacity,), jnp.int32))
 
 
+def adam_grow(state: AdamState, capacity: int) -> AdamState:
+    """Zero moments and counts appended for the slots `gaussians.grow` adds (static capacity)."""
+
+    def pad(x):
+        return jnp.concatenate([x, jnp.zeros((capacity - x.shape[0],) + x.shape[1:], x.dtype)])
+
+    return jax.tree_util.tree_map(pad, state)
+
+
 def _bcast(mask: jax.Array, x: jax.Array) -> jax.Array:
     return mask.reshape(mask.shape + (1,) * (x.ndim - 1))
 

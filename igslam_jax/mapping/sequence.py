@@ -1,7 +1,7 @@
 """Host driver: map a whole keyframe sequence (`igslam map` wraps this).
 
-`map_sequence(cfg, hyper, kfs)` runs one jitted mapping cycle per keyframe slot (compiled once)
-and the post-processing; `map_sequence_batched` does the same for a batch of `Hyper` (leading
+`map_sequence(cfg, hyper, kfs)` runs one jitted mapping cycle per keyframe slot (compiled once
+per capacity bucket: the buffer grows between cycles, capacity.py) and the post-processing; `map_sequence_batched` does the same for a batch of `Hyper` (leading
 axis) in ONE vmapped program, the batch axis sharded over the available devices;
 `render_frames` renders views of a map (scored in `igslam_jax.evaluation`). Everything here is a
 thin Python loop around the pure functions of mapper.py / postprocess.py / render.py.
@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as onp
 
 from igslam_jax.config import Hyper, MappingConfig
+from igslam_jax.mapping.capacity import fit_mapper
 from igslam_jax.mapping.gaussians import GaussianBuffer
 from igslam_jax.mapping.mapper import KeyframeData, MapperState, init_mapper, map_keyframe
 from igslam_jax.mapping.postprocess import postprocess
@@ -62,6 +63,18 @@ def keyframe_data(
     )
 
 
+def ground_truth_keyframes(frames, kf_max: int | None = None) -> KeyframeData:
+    """`keyframe_data` of host `Frame`s (a list, time order) with their ground-truth depths and
+    camera->world poses (map-only experiments; the first frame's intrinsics)."""
+    return keyframe_data(
+        onp.stack([f.image for f in frames]),
+        onp.stack([f.gt_depth for f in frames]),
+        onp.stack([onp.linalg.inv(f.gt_pose) for f in frames]).astype(onp.float32),
+        frames[0].intrinsics.astype(onp.float32),
+        kf_max=kf_max,
+    )
+
+
 @functools.lru_cache(maxsize=8)
 def _compiled(cfg: MappingConfig, batched: bool):
     cycle = functools.partial(map_keyframe, cfg=cfg)
@@ -97,6 +110,7 @@ def map_sequence(
     cycle, post = _compiled(cfg, False)
     state = init_mapper(cfg, kfs.valid.shape[0], jnp.copy(key))  # the cycle donates the state
     for slot in range(int(kfs.valid.sum())):
+        state = fit_mapper(state, cfg, *kfs.shape)
         state, metrics = cycle(state, kfs, jnp.int32(slot), hyper)
         if on_cycle is not None:
             on_cycle(slot, jax.device_get(metrics))
@@ -129,6 +143,7 @@ def map_sequence_batched(
         spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
         state, hypers = jax.device_put((state, hypers), spec)
     for slot in range(int(kfs.valid.sum())):
+        state = fit_mapper(state, cfg, *kfs.shape)
         state, metrics = cycle(state, kfs, jnp.int32(slot), hypers)
         if on_cycle is not None:
             on_cycle(slot, jax.device_get(metrics))

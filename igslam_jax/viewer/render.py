@@ -13,7 +13,8 @@ from igslam_jax.viewer.scene import Camera, to_uint8
 
 class MapRenderer:
     """`renderer(gaussians, c2w) -> (H, W, 3) uint8`: one compiled render per map capacity,
-    reused across calls (the live run's buffer keeps its capacity, so it compiles once)."""
+    reused across calls (a live run's buffer grows through a few capacity buckets, so it
+    compiles once per bucket)."""
 
     def __init__(self, cfg: MappingConfig, camera: Camera):
         self._render = eval_renderer(cfg, camera.height, camera.width)
