@@ -9,8 +9,9 @@
 # official 2000 (Replica, EuRoC) or 26000 (TUM, ScanNet). Expect a blurrier map (fewer steps
 # per keyframe and in the final refinement) for the same trajectory: tracking does not read
 # the map. Measured (one mapping cycle, 320x240, g_max 200k, ~30k live Gaussians, a loaded
-# 2-core CPU): 57 s with tum.yaml, 28 s with this overlay; the rest is work that scales with
-# the capacity (projection, sorting), not with the iterations.
+# 2-core CPU): 57 s with tum.yaml, 28 s with this overlay, both before the Gaussian buffer grew
+# in capacity buckets (mapping.g_start); the rest was work that scaled with the capacity
+# (projection, sorting), not with the iterations.
 mapping:
   iters_per_level: 2           # official 4-8 per pyramid level
   window_size: 3               # last keyframes per iteration (official 3-5)
