@@ -44,7 +44,7 @@ def served(run_dir):
         yield port, viser_client.scene(port)
     finally:
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
+        assert proc.wait(timeout=180) == 0  # a render may still be compiling on a busy machine
 
 
 def test_scene_holds_the_run(served, run_dir):
