@@ -74,7 +74,10 @@ def grow_mapper(state: MapperState, capacity: int) -> MapperState:
 def fit_mapper(state: MapperState, cfg: MappingConfig, height: int, width: int) -> MapperState:
     """Host side, between cycles: `state` grown to the bucket its next cycle needs (the same
     state when it already fits). A batched state (leading `Hyper` axis) grows as one, to the
-    bucket of its largest member."""
+    bucket of its largest member. A buffer already at g_max is returned without reading the
+    device (the call runs before every step)."""
+    if state.gaussians.valid.shape[-1] >= cfg.g_max:
+        return state
     valid = onp.asarray(state.gaussians.valid)
     live = int(valid.sum(-1).max())
     cap = bucket(cfg, slots_needed(cfg, live, int(onp.max(state.step)), height, width))
