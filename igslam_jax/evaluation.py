@@ -5,9 +5,11 @@
 * `render_metrics`: renders the protocol's frames (every `eval.every`-th frame, keyframes
   skipped) from a map and scores them: PSNR (GT > 0), SSIM, LPIPS-Alex (when the `lpips` extra
   is installed and `eval.lpips` is on) and depth L1 in cm (per-frame mean-ratio scale, where
-  ground-truth depth exists); it can save each render next to its ground truth as a PNG.
+  ground-truth depth exists); it can save each render next to its ground truth as a PNG, and
+  a depth-error image (rendered depth | ground truth | error) where ground-truth depth exists.
   `evaluate_map` scores given views the same way (ablations hold their frames as arrays).
-* `keyframe_depth_metrics`: the tracker's keyframe depths against ground-truth depth.
+* `keyframe_depth_metrics`: the tracker's keyframe depths (what the map is built from) against
+  ground-truth depth.
 * `metrics_json`: the record of `metrics.json`, the same common keys for every command.
 * `write_plots`: the trajectory and the PSNR-per-frame curve.
 """
@@ -134,6 +136,37 @@ def _save_pair(path: Path, render: onp.ndarray, gt: onp.ndarray) -> None:
         write_bytes_atomic(path, buf.tobytes())
 
 
+DEPTH_ERROR_RANGE_M = 0.2  # error at which the depth-error image saturates
+
+
+def _colormap(x: onp.ndarray, lo: float, hi: float, cmap: int) -> onp.ndarray:
+    """(H, W) values -> (H, W, 3) uint8 BGR through an OpenCV colormap over [lo, hi]."""
+    t = onp.clip((x - lo) / max(hi - lo, 1e-9), 0.0, 1.0)
+    return cv2.applyColorMap(onp.round(t * 255.0).astype(onp.uint8), cmap)
+
+
+def _save_depth_error(path: Path, depth: onp.ndarray, gt_depth: onp.ndarray) -> None:
+    """Rendered depth | ground truth | |error| as an 8-bit PNG.
+
+    The rendered depth is scaled as `depth_l1_cm` scores it (mean(gt) / mean(rendered)); both
+    depths share a colormap over [0, max gt], the error (magma) saturates at
+    `DEPTH_ERROR_RANGE_M`; pixels without ground truth are black.
+    """
+    gt = onp.nan_to_num(onp.asarray(gt_depth, onp.float32), nan=0.0, posinf=0.0)
+    d = onp.asarray(depth, onp.float32)
+    d = d * (gt.mean() / max(float(d.mean()), 1e-9))
+    has = (gt > 0.01)[..., None]
+    top = float(gt.max()) if has.any() else 1.0
+    parts = [
+        _colormap(d, 0.0, top, cv2.COLORMAP_TURBO),
+        _colormap(gt, 0.0, top, cv2.COLORMAP_TURBO) * has,
+        _colormap(onp.abs(d - gt), 0.0, DEPTH_ERROR_RANGE_M, cv2.COLORMAP_MAGMA) * has,
+    ]
+    ok, buf = cv2.imencode(".png", onp.concatenate(parts, axis=1))
+    if ok:
+        write_bytes_atomic(path, buf.tobytes())
+
+
 def render_metrics(
     gaussians: GaussianBuffer,
     dataset,
@@ -155,7 +188,8 @@ def render_metrics(
         keyframes: frame indices of the keyframes (left out when `eval.skip_keyframes`).
         cfg: config (camera working size, mapping render settings, eval protocol).
         skip: frame indices to leave out as well (e.g. unreadable frames).
-        render_dir: folder for `frame%06d.png` (render | GT); None = no images.
+        render_dir: folder for `frame%06d.png` (render | GT) and, with ground-truth depth,
+            `frame%06d_depth.png` (`_save_depth_error`); None = no images.
         progress: the label of a tqdm bar over the frames; None = no bar.
 
     Returns:
@@ -181,6 +215,10 @@ def render_metrics(
         per_frame.append({"frame": i, **_score(cols[0], deps[0], gt, frame.gt_depth, lp)})
         if render_dir is not None:
             _save_pair(Path(render_dir) / f"frame{i:06d}.png", cols[0], gt)
+            if frame.gt_depth is not None:
+                _save_depth_error(
+                    Path(render_dir) / f"frame{i:06d}_depth.png", deps[0], frame.gt_depth
+                )
     return _summary(per_frame), per_frame
 
 
@@ -225,26 +263,34 @@ def keyframe_depth_metrics(
         scale: the ATE's Sim(3) scale (applied to the estimated depth).
 
     Returns:
-        {kf_depth_rel_median (median |s z - z_gt| / z_gt), kf_depth_cov_spearman (rank
-        correlation of the variance with |s z - z_gt|)}; {} when a keyframe has no GT depth.
+        {kf_depth_rel_median, kf_depth_rel_mean (median and mean of |s z - z_gt| / z_gt over
+        the pixels with GT depth), kf_depth_l1_cm (the map's `depth_l1_cm` of s z: the same
+        clamped, per-frame-scaled L1, averaged over keyframes, to compare with the rendered
+        map's), kf_depth_cov_spearman (rank correlation of the variance with |s z - z_gt|)};
+        {} when a keyframe has no GT depth.
     """
     from scipy.stats import spearmanr
 
-    rel, err, var = [], [], []
+    rel, err, var, l1 = [], [], [], []
     for slot, f in enumerate(kf_frames):
         gt = dataset[int(f)].gt_depth
         if gt is None:
             return {}
+        gt = onp.nan_to_num(onp.asarray(gt, onp.float32), nan=0.0, posinf=0.0)
         z = scale / onp.maximum(disps_up[slot], 1e-6)
         ok = (gt > 0) & onp.isfinite(z)
         rel.append(onp.abs(z[ok] - gt[ok]) / gt[ok])
         err.append(onp.abs(z[ok] - gt[ok]))
         var.append(depth_cov_up[slot][ok])
+        l1.append(float(depth_l1_cm(jnp.asarray(z, jnp.float32), jnp.asarray(gt))))
     if not rel:
         return {}
     rho = spearmanr(onp.concatenate(var), onp.concatenate(err)).statistic
+    rel = onp.concatenate(rel)
     return {
-        "kf_depth_rel_median": float(onp.median(onp.concatenate(rel))),
+        "kf_depth_rel_median": float(onp.median(rel)),
+        "kf_depth_rel_mean": float(onp.mean(rel)),
+        "kf_depth_l1_cm": float(onp.mean(l1)),
         "kf_depth_cov_spearman": float(rho),
     }
 

@@ -415,9 +415,10 @@ def evaluate(
     Returns:
         {trajectory: `evaluation.trajectory_metrics`, images: `render_metrics` summary (after
         post-processing), no_post: the same before post-processing (None when it is off),
-        per_frame: per-frame metrics with "frame"}.
+        keyframe_depth: `evaluation.keyframe_depth_metrics` ({} without ground-truth depth or
+        an ATE scale), per_frame: per-frame metrics with "frame"}.
     """
-    from igslam_jax.evaluation import render_metrics, trajectory_metrics
+    from igslam_jax.evaluation import keyframe_depth_metrics, render_metrics, trajectory_metrics
 
     cfg = result.state.cfg
     w2c = onp.linalg.inv(result.c2w).astype(onp.float32)
@@ -432,9 +433,18 @@ def evaluate(
     no_post = None
     if result.mapper_no_post is not None:
         no_post = images(result.mapper_no_post, "evaluation before post-processing")[0]
+    tm = trajectory_metrics(result.c2w, dataset.gt_poses, cfg.eval.align)
+    keyframe_depth = {}
+    if tm["ate_scale"] is not None:
+        kf, k = result.state.tracker.kf, len(result.kf_frames)
+        keyframe_depth = keyframe_depth_metrics(
+            onp.asarray(kf.disps_up[:k]), onp.asarray(kf.depth_cov_up[:k]), result.kf_frames,
+            dataset, tm["ate_scale"],
+        )  # fmt: skip
     return {
-        "trajectory": trajectory_metrics(result.c2w, dataset.gt_poses, cfg.eval.align),
+        "trajectory": tm,
         "images": summary,
         "no_post": no_post,
+        "keyframe_depth": keyframe_depth,
         "per_frame": per_frame,
     }

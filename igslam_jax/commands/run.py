@@ -5,9 +5,11 @@ global BA, trajectory filler, post-processing) and `slam.evaluate`. Writes to th
 
 * `config.yaml` (resolved config), `trajectory.txt` (TUM, every frame, camera->world),
   `keyframes.txt`, `map.ply` (standard 3DGS layout);
-* `renders/frame%06d.png` (render | ground truth of every evaluation frame);
-* `metrics.json` (`evaluation.metrics_json`: the common keys, `no_post` = image metrics before
-  post-processing, tracking and mapping counters, timings, per-frame metrics), `trajectory.png`,
+* `renders/frame%06d.png` (render | ground truth of every evaluation frame) and, with
+  ground-truth depth, `renders/frame%06d_depth.png` (rendered depth | ground truth | error);
+* `metrics.json` (`evaluation.metrics_json`: the common keys, the tracker's keyframe depth error
+  `kf_depth_*`, `no_post` = image metrics before post-processing, tracking and mapping counters,
+  timings, per-frame metrics), `trajectory.png`,
   `psnr_per_frame.png`;
 * `checkpoint.npz` every `run.checkpoint_every` frames and on Ctrl-C (the one before kept as
   `checkpoint.prev.npz`); `--resume` continues from it (same config), or from the previous one
@@ -267,6 +269,7 @@ def main(args: argparse.Namespace) -> int:
         overflow=overflow,
         trajectory=tm,
         images=ev["images"],
+        **ev["keyframe_depth"],
         tracking_initialized=initialized,
         no_post=ev["no_post"],
         track_map_seconds=t_track,

@@ -9,7 +9,7 @@ Writes to the run directory:
   `eval.align` alignment when ground truth exists; the image metrics and `num_gaussians` are
   null: nothing is mapped), `ate_scale` / `ate_error`, the tracking counters (`tracking_lost`,
   `skipped`, `duplicate`, `removed`, ...) and timings and, when the dataset has ground-truth
-  depth, `kf_depth_rel_median` and `kf_depth_cov_spearman`
+  depth, `kf_depth_rel_median`, `kf_depth_rel_mean`, `kf_depth_l1_cm` and `kf_depth_cov_spearman`
   (`evaluation.keyframe_depth_metrics`);
 * `config.yaml`: the resolved config.
 

@@ -1,7 +1,7 @@
 """Static-shape binning: per compositing block, the K nearest Gaussians that can reach it.
 
-Semantics of Inria's tile rectangle (its preprocess `getRect`): with p = centre - 0.5 (integer
-pixel-centre convention) and radius r, the covered tiles are x in [floor((p.x - r)/tile),
+Semantics of Inria's tile rectangle (its preprocess `getRect`): with p the projected centre
+(pixel centres at integer coordinates) and radius r, the covered tiles are x in [floor((p.x - r)/tile),
 floor((p.x + r + tile - 1)/tile)) clamped to [0, Gx], same for y. A pixel is composited over a
 Gaussian only if its tile is in that rectangle.
 
@@ -65,7 +65,7 @@ def tile_rects(
 ) -> jax.Array:
     """(G, 2) centres and (G,) radii -> (G, 4) int32 tile rectangles (x0, y0, x1, y1), end-exclusive."""
     gx, gy = tile_grid(width, height, tile)
-    p = lax.stop_gradient(means2d) - 0.5
+    p = lax.stop_gradient(means2d)
     r = radii.astype(p.dtype)[:, None]
     hi = jnp.array([gx, gy], p.dtype)
     lo_t = jnp.clip(jnp.floor((p - r) / tile), 0, hi)
@@ -200,7 +200,7 @@ def block_rects(
     """
     bx, by = tile_grid(width, height, block)
     rect = jnp.minimum(tile_rect * (tile // block), jnp.array([bx, by, bx, by]))
-    c = lax.stop_gradient(means2d) - 0.5  # pixel i lies in block floor(i / block)
+    c = lax.stop_gradient(means2d)  # pixel i lies in block floor(i / block)
     hi = jnp.array([bx, by], c.dtype)
     lo_e = jnp.clip(jnp.floor((c - extents) / block), 0, hi).astype(jnp.int32)
     hi_e = jnp.clip(jnp.floor((c + extents) / block) + 1, 0, hi).astype(jnp.int32)

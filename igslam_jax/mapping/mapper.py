@@ -53,7 +53,7 @@ from igslam_jax.mapping.optimizer import (
     params_of,
     with_params,
 )
-from igslam_jax.mapping.pyramid import level_size, resize_bilinear
+from igslam_jax.mapping.pyramid import level_intrinsics, level_size, resize_bilinear
 from igslam_jax.mapping.render import render
 from igslam_jax.mapping.schedule import group_lrs
 
@@ -240,7 +240,6 @@ def _iteration(
     step = state.step + 1
     key, k_rand, k_split = jax.random.split(state.key, 3)
     g = state.gaussians
-    scale = width / kfs.shape[1]
 
     # random views: up to R distinct mapped keyframes outside the window
     in_win = jnp.zeros_like(state.mapped).at[state.window].max(state.window_valid)
@@ -256,7 +255,15 @@ def _iteration(
     params = params_of(g)
     off = jnp.zeros((idx.shape[0], g.capacity, 2), jnp.float32)
     (_, (radii, ov)), (gp, g2d) = jax.value_and_grad(views_loss, argnums=(0, 1), has_aux=True)(
-        params, off, g, views, kfs.intrinsics * scale, hyper, cfg, height, width
+        params,
+        off,
+        g,
+        views,
+        level_intrinsics(kfs.intrinsics, kfs.shape, (height, width)),
+        hyper,
+        cfg,
+        height,
+        width,
     )
 
     # densification statistic: per-view norm of the NDC-scaled viewspace gradient
@@ -335,7 +342,7 @@ def _insert_level(
     keep = covariance_mask(
         var, threshold=cfg.mask_threshold, kernel=cfg.mask_kernel, enabled=cfg.covariance_mask
     )
-    intr = kfs.intrinsics * scale
+    intr = level_intrinsics(kfs.intrinsics, kfs.shape, (h, w))
     if cfg.insert_mask == "uncovered":
         keep = keep & uncovered(state.gaussians, kfs.viewmats[kf], intr, dep, cfg, h, w)
     cand = gaussians_from_depth(

@@ -1,7 +1,10 @@
 """Per-Gaussian projection to the image plane (the Inria / MonoGS rasterizer's preprocess step).
 
-Pixel convention (gsplat's, equivalent to Inria's): pixel (i, j) has its centre at (i + 0.5,
-j + 0.5) and a camera point projects to u = fx x/z + cx, v = fy y/z + cy.
+Pixel convention (OpenCV's and Inria's, the one every loader and the tracker use): pixel (i, j)
+has its centre at the integer coordinates (i, j), and a camera point projects to
+u = fx x/z + cx, v = fy y/z + cy; so cx = (W - 1) / 2 puts the principal point at the image
+centre. gsplat places pixel centres at (i + 0.5, j + 0.5) instead: its K is ours with
+cx + 0.5, cy + 0.5.
 """
 
 from __future__ import annotations

@@ -3,8 +3,10 @@
 Level sizes follow the official code: repeated x0.8 with int truncation (640x320 -> 512x256 ->
 409x204); a scale that is not a power of 0.8 uses int(size * scale) directly. Resizing is
 bilinear with half-pixel centres and no antialiasing (torch `interpolate(mode="bilinear",
-align_corners=False)`, which torchvision 0.13 uses for tensors). Intrinsics are multiplied by the
-nominal scale (no half-pixel correction, as the code).
+align_corners=False)`, which torchvision 0.13 uses for tensors). `level_intrinsics` scales K by
+the level's true size ratio with the half-pixel correction that this resize implies (pixel
+centres at integer coordinates at every level); the official code multiplies K by the nominal
+scale, which puts its coarse levels a fraction of a pixel off their images.
 """
 
 from __future__ import annotations
@@ -33,9 +35,25 @@ def level_size(height: int, width: int, scale: float) -> tuple[int, int]:
     return height, width
 
 
-def scale_intrinsics(intrinsics: jax.Array, scale: float) -> jax.Array:
-    """(..., 4) fx fy cx cy -> the same times `scale`."""
-    return intrinsics * scale
+def level_intrinsics(
+    intrinsics: jax.Array, full: tuple[int, int], level: tuple[int, int]
+) -> jax.Array:
+    """Intrinsics of a `resize_bilinear` level.
+
+    The resize samples full-resolution coordinate (x + 0.5) W / w - 0.5 for level pixel x, so a
+    point at full-resolution pixel X sits at level pixel (X + 0.5) w / W - 0.5.
+
+    Args:
+        intrinsics: (..., 4) fx, fy, cx, cy at the full size.
+        full: static (H, W) full size; level: static (h, w) level size.
+
+    Returns:
+        (..., 4) the level's fx, fy, cx, cy.
+    """
+    sy, sx = level[0] / full[0], level[1] / full[1]
+    s = jnp.array([sx, sy, sx, sy], jnp.float32)
+    shift = jnp.array([0.0, 0.0, 0.5 * sx - 0.5, 0.5 * sy - 0.5], jnp.float32)
+    return intrinsics * s + shift
 
 
 def _axis_weights(n_in: int, n_out: int) -> tuple[jax.Array, jax.Array, jax.Array]:

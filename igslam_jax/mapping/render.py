@@ -52,7 +52,7 @@ def _blocks(width: int, height: int, block: int, dtype):
     by, bx = jnp.divmod(jnp.arange(gx * gy), gx)
     ly, lx = jnp.divmod(jnp.arange(block * block), block)
     origins = (jnp.stack([bx, by], -1) * block).astype(dtype)
-    local = jnp.stack([lx, ly], -1).astype(dtype) + 0.5
+    local = jnp.stack([lx, ly], -1).astype(dtype)
     inside = (bx[:, None] * block + lx[None] < width) & (by[:, None] * block + ly[None] < height)
     return origins, local, inside
 

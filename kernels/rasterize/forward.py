@@ -46,7 +46,7 @@ def tile_pixels(t, gx: int, tile: int, width: int, height: int):
     p = jnp.arange(tile * tile, dtype=jnp.int32)
     x = (t % gx) * tile + p % tile
     y = (t // gx) * tile + p // tile
-    return x.astype(jnp.float32) + 0.5, y.astype(jnp.float32) + 0.5, (x < width) & (y < height)
+    return x.astype(jnp.float32), y.astype(jnp.float32), (x < width) & (y < height)
 
 
 class TileRange(NamedTuple):

@@ -44,3 +44,38 @@ def test_clamp_and_mask():
     r = np.full((4, 4), 50.0)  # huge errors everywhere, only one valid pixel
     got = float(depth_l1_cm_scaled(jnp.asarray(r), jnp.asarray(g), 1.0))
     assert got == pytest.approx(100.0 * 2.0 / 16)
+
+
+def test_keyframe_depth_metrics_against_numpy(tmp_path):
+    """The keyframe depth summary of `igslam run` / `track`: relative errors at the ATE scale
+    and the map metric's L1 of each keyframe's depth, against a direct transcription."""
+    from types import SimpleNamespace
+
+    import cv2
+
+    from igslam_jax.evaluation import _save_depth_error, keyframe_depth_metrics
+
+    rng = np.random.default_rng(3)
+    gts = [rng.uniform(0.5, 4.0, (24, 32)) for _ in range(3)]
+    gts[1][:5] = 0.0  # missing depth
+    scale = 1.7
+    z_est = [g * rng.uniform(0.9, 1.1, g.shape) for g in gts]
+    disps = np.stack([scale / np.where(z > 0, z, 1.0) for z in z_est]).astype(np.float32)
+    frames = [SimpleNamespace(gt_depth=g) for g in gts]
+    m = keyframe_depth_metrics(disps, disps**-4, np.array([0, 1, 2]), frames, scale)
+    rel = np.concatenate([np.abs(z - g)[g > 0] / g[g > 0] for z, g in zip(z_est, gts, strict=True)])
+    np.testing.assert_allclose(m["kf_depth_rel_median"], np.median(rel), rtol=1e-4)
+    np.testing.assert_allclose(m["kf_depth_rel_mean"], rel.mean(), rtol=1e-4)
+    l1 = np.mean([_ref(scale / d.astype(np.float64), g) for d, g in zip(disps, gts, strict=True)])
+    np.testing.assert_allclose(m["kf_depth_l1_cm"], l1, rtol=1e-3)
+    assert m["kf_depth_cov_spearman"] < 1.0
+    assert (
+        keyframe_depth_metrics(disps, disps, np.array([0]), [SimpleNamespace(gt_depth=None)], 1.0)
+        == {}
+    )
+
+    _save_depth_error(tmp_path / "d.png", z_est[1], gts[1])
+    img = cv2.imread(str(tmp_path / "d.png"))
+    assert img.shape == (24, 96, 3)
+    assert not img[:5, 32:].any()  # no ground truth: black in the GT and error panels
+    assert img[5:, 64:].any()

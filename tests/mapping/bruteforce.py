@@ -61,7 +61,7 @@ def project(g, viewmat, intrinsics, width, height, near, tile=16):
         lam = mid + math.sqrt(max(0.1, mid * mid - det))  # Inria's formula (>= true lambda_max)
         r = math.ceil(3 * math.sqrt(lam))
         u, v = fx * t[0] / t[2] + cx, fy * t[1] / t[2] + cy
-        px, py = u - 0.5, v - 0.5
+        px, py = u, v
         x0 = min(gx, max(0, math.floor((px - r) / tile)))
         x1 = min(gx, max(0, math.floor((px + r + tile - 1) / tile)))
         y0 = min(gy, max(0, math.floor((py - r) / tile)))
@@ -87,7 +87,7 @@ def listed(p, i, width, height, tile=16, block=8):
     in_rect = (xs // tile >= x0) & (xs // tile < x1) & (ys // tile >= y0) & (ys // tile < y1)
     if p["extent"][i, 0] < 0:
         return np.zeros_like(in_rect)
-    (u, v), (ex, ey) = p["uv"][i] - 0.5, p["extent"][i]
+    (u, v), (ex, ey) = p["uv"][i], p["extent"][i]
     bx, by = xs // block, ys // block
     in_box = (bx >= math.floor((u - ex) / block)) & (bx <= math.floor((u + ex) / block))
     in_box &= (by >= math.floor((v - ey) / block)) & (by <= math.floor((v + ey) / block))
@@ -109,7 +109,7 @@ def render(g, viewmat, intrinsics, width, height, near=0.01, tile=16, k_tile=Non
     g = {k: np.asarray(v) for k, v in g.items()}
     p = project(g, viewmat, intrinsics, width, height, near, tile)
     ys, xs = np.mgrid[0:height, 0:width]
-    pcx, pcy = xs + 0.5, ys + 0.5
+    pcx, pcy = xs, ys
     tx, ty = xs // tile, ys // tile
     trans = np.ones((height, width))
     done = np.zeros((height, width), bool)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from igslam_jax.mapping.pyramid import level_size, resize_bilinear, scale_intrinsics
+from igslam_jax.mapping.pyramid import level_intrinsics, level_size, resize_bilinear
 
 
 def test_level_sizes_as_the_code():
@@ -33,6 +33,16 @@ def test_resize_matches_torch_bilinear():
     np.testing.assert_allclose(got, ref[0, 0].numpy(), atol=1e-5)
 
 
-def test_intrinsics():
-    k = np.array([320.0, 282.35, 319.73, 159.76], np.float32)
-    np.testing.assert_allclose(scale_intrinsics(k, 0.64), k * 0.64, rtol=1e-6)
+def test_level_intrinsics_project_where_the_resize_samples():
+    """A point at level pixel (x, y) projects, with the full K, to the full-resolution coordinate
+    the resize reads for that pixel (a ramp image holds each pixel's own coordinate)."""
+    H, W, h, w = 120, 160, 76, 102
+    k = np.array([150.0, 140.0, 79.5, 59.5], np.float32)
+    kl = np.asarray(level_intrinsics(k, (H, W), (h, w)))
+    ys, xs = np.mgrid[0:H, 0:W].astype(np.float32)
+    ramp = np.asarray(resize_bilinear(np.stack([xs, ys], -1), h, w))  # sampled (X, Y)
+    for x, y in [(5, 7), (50, 30), (90, 60)]:
+        # ray through level pixel (x, y), at depth 2, projected with the full intrinsics
+        px, py = (x - kl[2]) / kl[0] * 2.0, (y - kl[3]) / kl[1] * 2.0
+        u, v = k[0] * px / 2.0 + k[2], k[1] * py / 2.0 + k[3]
+        np.testing.assert_allclose([u, v], ramp[y, x], atol=1e-3)

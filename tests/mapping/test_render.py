@@ -89,7 +89,7 @@ def _one_pixel_scene(opacities, depths, colors):
     o = np.asarray(opacities, np.float64)
     z = np.asarray(depths, np.float64)
     return dict(
-        means=np.c_[0.5 / 60 * z, 0.5 / 60 * z, z],  # u = 60 x / z + 32 = 32.5
+        means=np.c_[0 * z, 0 * z, z],  # u = 60 x / z + 32 = 32
         log_scales=np.log(np.full((n, 3), 0.01)),
         quats=np.tile([1.0, 0, 0, 0], (n, 1)),
         logit_opacities=np.log(o / (1 - o)),
@@ -284,3 +284,25 @@ def test_pair_buffer_overflow_is_counted():
         emitted += len(blocks)
     assert emitted > max_pairs
     assert int(out.overflow) == int((np.minimum(kept, K) < counts).sum()) > 0
+
+
+@pytest.mark.parametrize("backend", ["reference", "pallas"])
+def test_gaussian_peaks_at_its_opencv_pixel(backend):
+    """OpenCV pixel convention: a small Gaussian on the ray of pixel (u, v) (pixel centres at
+    integer coordinates, u = fx x / z + cx) is brightest at pixel (u, v), with symmetric
+    neighbours; with centres at u + 0.5 the peak would split over two pixels."""
+    for u, v in [(10, 7), (33, 30), (50, 12)]:
+        z = 2.0
+        x, y = (u - INTR[2]) / INTR[0] * z, (v - INTR[3]) / INTR[1] * z
+        fields = dict(
+            means=np.array([[x, y, z]]),
+            log_scales=np.log(np.full((1, 3), 0.012)),
+            quats=np.array([[1.0, 0, 0, 0]]),
+            logit_opacities=np.array([2.0]),
+            colors=np.ones((1, 3)),
+            valid=np.ones(1, bool),
+        )
+        img = np.asarray(_render(_buffer(fields), backend=backend).alphas)
+        assert np.unravel_index(np.argmax(img), img.shape) == (v, u)
+        np.testing.assert_allclose(img[v, u - 1], img[v, u + 1], rtol=1e-4)
+        np.testing.assert_allclose(img[v - 1, u], img[v + 1, u], rtol=1e-4)
