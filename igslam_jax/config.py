@@ -150,6 +150,9 @@ class TrackingConfig:
     backsub_quirk: bool = False  # reproduce DROID's t0 back-substitution guard bug
     filler_iters: int = 6  # trajectory filler motion-only steps
     covariance: bool = True  # compute depth covariance after local BA
+    # keyframe disparity / variance to full resolution (weight-free matcher; droid: convex):
+    # confidence (variance-weighted) | guided (+ image colour, joint bilateral) | bilinear
+    upsample: str = "confidence"
     matcher_fb: bool = False  # matcher forward-backward consistency weighting (2x LK cost)
     robust_k: float = 3.0  # matcher: Cauchy reweighting at k x per-edge median |revision| (0 off)
 
@@ -473,7 +476,7 @@ def validate(cfg: SlamConfig) -> None:
     from igslam_jax.mapping.mapper import INSERT_MASKS
     from igslam_jax.mapping.render import BACKENDS
     from igslam_jax.tracking.frontend import WINDOW_MARGIN
-    from igslam_jax.tracking.operator import OPERATORS
+    from igslam_jax.tracking.operator import OPERATORS, UPSAMPLERS
 
     check_ranges(cfg)
     cam, tc, mc = cfg.camera, cfg.tracking, cfg.mapping
@@ -485,6 +488,11 @@ def validate(cfg: SlamConfig) -> None:
         raise UserError(
             f"config key 'tracking.update_operator': expected one of {', '.join(OPERATORS)}, "
             f"got {tc.update_operator!r}"
+        )
+    if tc.upsample not in UPSAMPLERS:
+        raise UserError(
+            f"config key 'tracking.upsample': expected one of {', '.join(UPSAMPLERS)}, "
+            f"got {tc.upsample!r}"
         )
     if tc.update_operator == "droid" and not tc.weights:
         raise UserError("config key 'tracking.weights': empty; the droid operator needs one")

@@ -68,7 +68,10 @@ def global_ba(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
     run = ~gm["too_few"]
     ok = run & jnp.all(jnp.isfinite(poses)) & jnp.all(jnp.isfinite(disps))
     keep = kf.valid[:, None, None]
-    disps_up = jnp.where(keep, operator.upsample_maps(disps, upmasks[-1]), kf.disps_up)
+    disps_up, _ = operator.upsample_keyframes(
+        disps, kf.depth_cov, kf.images, upmasks[-1], tc.upsample
+    )
+    disps_up = jnp.where(keep, disps_up, kf.disps_up)
     new_kf = dataclasses.replace(kf, poses=poses, disps=disps, damping=damping, disps_up=disps_up)
     kf = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new_kf, kf)
     met = dict(state.metrics)

@@ -23,7 +23,6 @@ import jax
 import jax.numpy as jnp
 
 from igslam_jax.tracking import ba
-from igslam_jax.tracking.upsample import bilinear_upsample, convex_upsample
 
 
 @jax.tree_util.register_dataclass
@@ -78,19 +77,3 @@ def covariance(problem: ba.Problem, ep: jax.Array = 0.0, *, max_degree: int = 8)
     disp_var = (q + q * q * quad).reshape(n, h, w)
     depth_var = disp_var / disps**4
     return Covariance(disp_var=disp_var, depth_var=depth_var, pose_cov=pose_cov, ok=ok)
-
-
-def upsample_variance(var: jax.Array, mask: jax.Array | None = None, factor: int = 8) -> jax.Array:
-    """Full-resolution variance: convex upsampling with the GRU mask, else bilinear.
-
-    Args:
-        var: (..., h, w) variance at the BA grid.
-        mask: (..., h, w, 9·factor²) convex-upsampling logits, or None.
-        factor: static upsampling factor.
-
-    Returns:
-        (..., factor·h, factor·w).
-    """
-    if mask is None:
-        return bilinear_upsample(var, factor)
-    return convex_upsample(var, mask, factor)

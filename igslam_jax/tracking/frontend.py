@@ -207,8 +207,11 @@ def refresh_maps(state: TrackerState, upmask: jax.Array, *, cfg: SlamConfig) -> 
         fresh = c.ok & in_win[:, None, None] & jnp.isfinite(c.depth_var)
         cov = jnp.where(fresh, c.depth_var, cov)
     keep = in_win[:, None, None]
-    disps_up = jnp.where(keep, operator.upsample_maps(disps, upmask), _slice(kf.disps_up, s0, nw))
-    cov_up = jnp.where(keep, operator.upsample_maps(cov, upmask), _slice(kf.depth_cov_up, s0, nw))
+    disps_up, cov_up = operator.upsample_keyframes(
+        disps, cov, _slice(kf.images, s0, nw), upmask, tc.upsample
+    )
+    disps_up = jnp.where(keep, disps_up, _slice(kf.disps_up, s0, nw))
+    cov_up = jnp.where(keep, cov_up, _slice(kf.depth_cov_up, s0, nw))
     kf = _replace(
         kf,
         depth_cov=_unslice(kf.depth_cov, cov, s0),

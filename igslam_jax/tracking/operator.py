@@ -251,16 +251,48 @@ def matchable(kind: str, feats: FrameFeatures) -> jax.Array:
     return matcher.texture_weight(feats.fmap)
 
 
-def upsample_maps(x: jax.Array, upmask: jax.Array) -> jax.Array:
-    """Full-resolution maps of grid maps: convex with a droid mask, else bilinear.
+UPSAMPLERS = ("confidence", "guided", "bilinear")
+CONFIDENCE_SPREAD = 3.0  # relative disparity std, in image medians, at which confidence is 1/2
+
+
+def upsample_keyframes(
+    disps: jax.Array,
+    depth_var: jax.Array,
+    images: jax.Array,
+    upmask: jax.Array,
+    mode: str = "confidence",
+) -> tuple[jax.Array, jax.Array]:
+    """Full-resolution disparity and depth variance of keyframes, upsampled with one set of
+    weights.
+
+    A droid mask (576 channels) upsamples both convexly (DROID). Without one, `mode` picks:
+    "bilinear"; "confidence": `upsample.confidence_upsample` with each grid pixel's confidence
+    1 / (1 + (r / (CONFIDENCE_SPREAD · median r))²), r = σ_d / d its relative disparity std
+    (σ_d = σ_z d², so r = σ_z / z: unchanged by a global scale of the scene, and the median
+    takes out the covariance's arbitrary absolute level); "guided": the same with the keyframe
+    image as joint bilateral guide. These two average the disparity d and its std σ_d with the
+    same weights and return σ²_z = σ_d² / d⁴ of the averages (a variance itself would be
+    dominated by the 10¹⁰-times larger variance of a point no edge constrains, however small
+    its weight).
 
     Args:
-        x: (N, h, w) grid maps (inverse depth or depth variance).
-        upmask: (N, h, w, 576) logits, or (N, h, w, 0) for bilinear.
+        disps: (N, h, w) grid disparity; depth_var: (N, h, w) its depth variance σ²_z.
+        images: (N, 8h, 8w, 3) uint8 keyframe images (the "guided" guide).
+        upmask: (N, h, w, 576) droid logits, or (N, h, w, 0).
+        mode: static, one of `UPSAMPLERS`.
 
     Returns:
-        (N, 8h, 8w).
+        (disps_up, depth_var_up), each (N, 8h, 8w).
     """
     if upmask.shape[-1] == UPMASK:
-        return upsample.convex_upsample(x, upmask)
-    return upsample.bilinear_upsample(x)
+        return upsample.convex_upsample(disps, upmask), upsample.convex_upsample(depth_var, upmask)
+    if mode == "bilinear":
+        return upsample.bilinear_upsample(disps), upsample.bilinear_upsample(depth_var)
+    rel = jnp.sqrt(jnp.maximum(depth_var, 0.0)) * jnp.abs(disps)
+    med = jnp.median(rel.reshape(rel.shape[0], -1), axis=1)[:, None, None]
+    conf = 1.0 / (1.0 + (rel / jnp.maximum(CONFIDENCE_SPREAD * med, 1e-30)) ** 2)
+    guide = images.astype(jnp.float32) / 255.0 if mode == "guided" else None
+    sigma_d = rel * jnp.abs(disps)
+    up = upsample.confidence_upsample(jnp.stack([disps, sigma_d], -1), conf, guide)
+    d_up = up[..., 0]
+    return d_up, (up[..., 1] / jnp.maximum(d_up * d_up, 1e-12)) ** 2

@@ -8,7 +8,7 @@ import numpy as onp
 import pytest
 from _ba_synthetic import dense_normal_equations, make_problem, perturb
 
-from igslam_jax.tracking import ba, covariance, upsample
+from igslam_jax.tracking import ba, covariance
 
 # Jitted: the same call dispatched op by op in float64 took ~6x as long (one compile per op).
 _covariance = jax.jit(covariance.covariance, static_argnames="max_degree")
@@ -45,15 +45,3 @@ def test_covariance_equals_inverse_of_full_hessian(x64, n_fixed, ep):
     assert onp.all(onp.asarray(cov.pose_cov[:n_fixed]) == 0.0)
     # the pose term matters: the depth-only variance Q is strictly smaller
     assert float(jnp.min(ref_disp - 1.0 / jnp.diag(H)[m:].reshape(disps.shape))) > 0
-
-
-def test_upsample_variance_dispatch():
-    var = jnp.abs(jnp.sin(jnp.arange(2 * 3 * 4, dtype=jnp.float32))).reshape(2, 3, 4)
-    mask = jnp.cos(jnp.arange(2 * 3 * 4 * 576, dtype=jnp.float32)).reshape(2, 3, 4, 576)
-    onp.testing.assert_array_equal(
-        covariance.upsample_variance(var), upsample.bilinear_upsample(var, 8)
-    )
-    onp.testing.assert_array_equal(
-        covariance.upsample_variance(var, mask), upsample.convex_upsample(var, mask, 8)
-    )
-    assert covariance.upsample_variance(var, mask).shape == (2, 24, 32)

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 import numpy as np
+from jax.test_util import check_grads
 
-from igslam_jax.tracking.upsample import bilinear_upsample, convex_upsample
+from igslam_jax.tracking.operator import upsample_keyframes
+from igslam_jax.tracking.upsample import bilinear_upsample, confidence_upsample, convex_upsample
 
 
 def _naive_convex(x: np.ndarray, mask: np.ndarray, f: int) -> np.ndarray:
@@ -81,3 +84,83 @@ def test_bilinear_upsample_grid_convention():
     np.testing.assert_allclose(got[13, 10], ref, rtol=1e-5)
     # past the last coarse pixel: edge replication
     np.testing.assert_allclose(got[-1, -1], x[-1, -1], rtol=1e-6)
+
+
+def _confidence_reference(x, conf, guide=None, f=8, sigma=0.6, sigma_color=0.1):
+    """Pixel-by-pixel normalised convolution over the 4 x 4 coarse taps around X / f."""
+    h, w = conf.shape
+    out = np.zeros((f * h, f * w))
+    for yy in range(f * h):
+        for xx in range(f * w):
+            ty, tx = yy / f, xx / f
+            num = den = 0.0
+            for i in range(int(np.floor(ty)) - 1, int(np.floor(ty)) + 3):
+                for j in range(int(np.floor(tx)) - 1, int(np.floor(tx)) + 3):
+                    if not (0 <= i < h and 0 <= j < w):
+                        continue
+                    wt = np.exp(-((ty - i) ** 2 + (tx - j) ** 2) / (2 * sigma**2)) * conf[i, j]
+                    if guide is not None:
+                        dc = guide[yy, xx] - guide[f * i, f * j]
+                        wt *= np.exp(-np.dot(dc, dc) / (2 * sigma_color**2))
+                    num += wt * x[i, j]
+                    den += wt
+            out[yy, xx] = num / den
+    return out
+
+
+def test_confidence_upsample_matches_brute_force():
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0.2, 1.0, (3, 4))
+    conf = rng.uniform(0.05, 1.0, (3, 4))
+    guide = rng.uniform(0, 1, (24, 32, 3))
+    got = np.asarray(confidence_upsample(jnp.asarray(x), jnp.asarray(conf)))
+    np.testing.assert_allclose(got, _confidence_reference(x, conf), rtol=1e-5)
+    got = np.asarray(confidence_upsample(jnp.asarray(x), jnp.asarray(conf), jnp.asarray(guide)))
+    np.testing.assert_allclose(got, _confidence_reference(x, conf, guide), rtol=1e-5)
+    # channels-last maps share the weights
+    both = confidence_upsample(
+        jnp.stack([jnp.asarray(x), 2 * jnp.asarray(x)], -1), jnp.asarray(conf)
+    )
+    np.testing.assert_allclose(both[..., 1], 2 * both[..., 0], rtol=1e-6)
+
+
+def test_confidence_upsample_gradients_match_finite_differences():
+    rng = np.random.default_rng(5)
+    x = jnp.asarray(rng.uniform(0.2, 1.0, (2, 3)))
+    conf = jnp.asarray(rng.uniform(0.2, 1.0, (2, 3)))
+    guide = jnp.asarray(rng.uniform(0, 1, (16, 24, 3)))
+    probe = jnp.asarray(rng.normal(size=(16, 24)))
+
+    def loss(x, conf, guide):
+        return jnp.sum(probe * confidence_upsample(x, conf, guide))
+
+    check_grads(loss, (x, conf, guide), order=1, modes=["rev"], atol=1e-3, rtol=1e-3)
+
+
+def test_an_unconstrained_grid_point_does_not_spread():
+    """A grid pixel whose disparity slid to the clamp with a huge variance leaves its
+    neighbours' depth alone under the confidence upsampler; bilinear spreads it."""
+    disps = np.full((1, 4, 5), 0.5, np.float32)
+    var = np.full((1, 4, 5), 0.01**2 / 0.5**4, np.float32)  # sigma_d = 0.01: 2 % of d
+    disps[0, 2, 2], var[0, 2, 2] = 1e-3, 0.1**2 / 1e-3**4  # sigma_d = 0.1 at d = 0.001
+    images = np.zeros((1, 32, 40, 3), np.uint8)
+    up, var_up = upsample_keyframes(
+        jnp.asarray(disps), jnp.asarray(var), jnp.asarray(images), jnp.zeros((1, 4, 5, 0))
+    )
+    np.testing.assert_allclose(up, 0.5, rtol=1e-3)
+    np.testing.assert_allclose(var_up, var[0, 0, 0], rtol=1e-2)
+    lin, _ = upsample_keyframes(
+        jnp.asarray(disps), jnp.asarray(var), jnp.asarray(images), jnp.zeros((1, 4, 5, 0)),
+        "bilinear",
+    )  # fmt: skip
+    assert float(jnp.min(lin)) < 0.01
+    # the same scene scaled (depth x 3: disparity / 3, variance x 9) gets the same weights
+    up3, _ = upsample_keyframes(
+        jnp.asarray(disps / 3), jnp.asarray(var * 9), jnp.asarray(images), jnp.zeros((1, 4, 5, 0))
+    )
+    np.testing.assert_allclose(up3 * 3, up, rtol=1e-5)
+    # a droid mask upsamples both maps convexly
+    mask = jnp.asarray(np.random.default_rng(0).normal(size=(1, 4, 5, 576)), jnp.float32)
+    cu, cv = upsample_keyframes(jnp.asarray(disps), jnp.asarray(var), jnp.asarray(images), mask)
+    np.testing.assert_allclose(cu, convex_upsample(jnp.asarray(disps), mask), rtol=1e-6)
+    np.testing.assert_allclose(cv, convex_upsample(jnp.asarray(var), mask), rtol=1e-6)
