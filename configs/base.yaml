@@ -51,6 +51,8 @@ mapping:
   uncovered_alpha: 0.5
   uncovered_depth: 0.1
   covariance_mask: true        # paper; false reproduces the official code (mask never applied)
+  mask_uncertainty: minmax     # paper: min-max normalised variance; relative = sigma_z/z / median
+  mask_relative_threshold: 3.0 # relative: pixels above 3 medians (max-filtered) are dropped
   depth_weight: inv_std        # official code 1/sigma; inv_var = the paper's inverse variance
   densify_every: 150
   densify_offset: 50

@@ -183,8 +183,11 @@ class MappingConfig:
     adaptive_point_size: bool = False  # p_L = min(0.05, p_L * median depth) (TUM, ScanNet)
     max_depth: float = 100.0  # depth_trunc for initialisation
     covariance_mask: bool = True  # apply the mask (paper); False = code parity (keeps all)
-    mask_threshold: float = 0.2
+    mask_threshold: float = 0.2  # mask_uncertainty=minmax: on the normalised variance
     mask_kernel: int = 32
+    # minmax (paper: min-max normalised depth variance) | relative (sigma_z / z over its median)
+    mask_uncertainty: str = "minmax"
+    mask_relative_threshold: float = 3.0  # relative: drop above this many medians
     depth_weight: str = "inv_std"  # inv_std (code: 1/sigma) | inv_var (paper) | none
     rgb_boundary_threshold: float = 0.01
     densify_every: int = 150
@@ -474,6 +477,7 @@ def validate(cfg: SlamConfig) -> None:
     from igslam_jax.mapping.init import INIT_SCALES
     from igslam_jax.mapping.losses import DEPTH_WEIGHTS
     from igslam_jax.mapping.mapper import INSERT_MASKS
+    from igslam_jax.mapping.mask import UNCERTAINTIES
     from igslam_jax.mapping.render import BACKENDS
     from igslam_jax.tracking.frontend import WINDOW_MARGIN
     from igslam_jax.tracking.operator import OPERATORS, UPSAMPLERS
@@ -518,6 +522,11 @@ def validate(cfg: SlamConfig) -> None:
         raise UserError(f"config key 'mapping.insert_mask': expected one of {INSERT_MASKS}")
     if not 0.0 < mc.init_opacity < 1.0:
         raise UserError("config key 'mapping.init_opacity': must be in (0, 1)")
+    if mc.mask_uncertainty not in UNCERTAINTIES:
+        raise UserError(
+            f"config key 'mapping.mask_uncertainty': expected one of {', '.join(UNCERTAINTIES)}, "
+            f"got {mc.mask_uncertainty!r}"
+        )
     if mc.depth_weight not in DEPTH_WEIGHTS:
         raise UserError(
             f"config key 'mapping.depth_weight': expected one of {', '.join(DEPTH_WEIGHTS)}, "

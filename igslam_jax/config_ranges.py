@@ -103,6 +103,7 @@ RANGES: dict[str, Bound] = {
     "mapping.max_depth": POSITIVE,
     "mapping.mask_threshold": NONNEGATIVE,
     "mapping.mask_kernel": AT_LEAST_1,
+    "mapping.mask_relative_threshold": NONNEGATIVE,
     "mapping.rgb_boundary_threshold": NONNEGATIVE,
     "mapping.densify_every": AT_LEAST_1,
     "mapping.densify_offset": NONNEGATIVE,

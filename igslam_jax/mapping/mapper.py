@@ -339,8 +339,14 @@ def _insert_level(
     big_l = level_number(scale)
     key, sub = jax.random.split(state.key)
     img, dep, var = (x[0] for x in views_at(kfs, kf[None], h, w))
+    relative = cfg.mask_uncertainty == "relative"
     keep = covariance_mask(
-        var, threshold=cfg.mask_threshold, kernel=cfg.mask_kernel, enabled=cfg.covariance_mask
+        var,
+        dep,
+        threshold=cfg.mask_relative_threshold if relative else cfg.mask_threshold,
+        kernel=cfg.mask_kernel,
+        enabled=cfg.covariance_mask,
+        uncertainty=cfg.mask_uncertainty,
     )
     intr = level_intrinsics(kfs.intrinsics, kfs.shape, (h, w))
     if cfg.insert_mask == "uncovered":

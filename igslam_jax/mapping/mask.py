@@ -15,6 +15,14 @@ The construction is the official code's (utils/mask_utils.py):
 The official code builds this mask but never applies it (its selection keeps every pixel); with
 `cfg.mapping.covariance_mask` False we reproduce that effective keep-all, with True (paper,
 default) the mask really removes pixels.
+
+Step 1 is the paper's `uncertainty="minmax"`. The depth variance grows as z⁴ for a constant
+disparity variance, so the min-max normalisation marks every far surface as uncertain (the far
+41 % of the built-in scene's images), however well the matches constrain it. `"relative"`
+replaces step 1 with the relative depth std r = σ_z / z (= σ_d / d, the disparity's own relative
+uncertainty) divided by its image median, so the threshold counts in "times the typical
+uncertainty": unchanged by a global scale of the scene and by the covariance's absolute level
+(the BA weights are not calibrated inverse variances), and the same near and far.
 """
 
 from __future__ import annotations
@@ -38,16 +46,29 @@ def _majority(x: jax.Array, k: int) -> jax.Array:
     return (s > k * k / 2).astype(x.dtype)
 
 
+UNCERTAINTIES = ("minmax", "relative")
+
+
 def covariance_mask(
-    variance: jax.Array, *, threshold: float = 0.2, kernel: int = 32, enabled: bool = True
+    variance: jax.Array,
+    depth: jax.Array | None = None,
+    *,
+    threshold: float = 0.2,
+    kernel: int = 32,
+    enabled: bool = True,
+    uncertainty: str = "minmax",
 ) -> jax.Array:
     """Pixels whose depth may seed Gaussians.
 
     Args:
       variance: (H, W) depth variance Sigma_d at the level's resolution (finite).
-      threshold: on the normalised, max-filtered variance (`cfg.mapping.mask_threshold`).
+      depth: (H, W) depth at the same pixels (needed by "relative").
+      threshold: on the max-filtered uncertainty: the normalised variance for "minmax"
+        (`cfg.mapping.mask_threshold`), multiples of the median relative std for "relative"
+        (`cfg.mapping.mask_relative_threshold`).
       kernel: filter size k (`cfg.mapping.mask_kernel`).
       enabled: False returns all-True (the official code's effective behaviour).
+      uncertainty: static, "minmax" (paper) or "relative" (see the module docstring).
 
     Returns:
       (H, W) bool, True = keep.
@@ -55,8 +76,12 @@ def covariance_mask(
     if not enabled:
         return jnp.ones(variance.shape, bool)
     v = variance.astype(jnp.float32)
-    lo, hi = jnp.min(v), jnp.max(v)
-    span = hi - lo
-    norm = jnp.where(span > 0, (v - lo) / jnp.where(span > 0, span, 1.0), 0.0)
+    if uncertainty == "relative":
+        r = jnp.sqrt(jnp.maximum(v, 0.0)) / jnp.maximum(depth.astype(jnp.float32), 1e-12)
+        norm = r / jnp.maximum(jnp.median(r), 1e-30)
+    else:
+        lo, hi = jnp.min(v), jnp.max(v)
+        span = hi - lo
+        norm = jnp.where(span > 0, (v - lo) / jnp.where(span > 0, span, 1.0), 0.0)
     high = (_max_filter(norm, kernel) > threshold).astype(jnp.float32)
     return _majority(1.0 - _majority(high, kernel), kernel) > 0.5

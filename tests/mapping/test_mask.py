@@ -51,3 +51,26 @@ def test_other_threshold_and_kernel_and_off():
     # a constant map: all interior valid, the outermost border invalid (truncated majority)
     const = np.asarray(covariance_mask(np.ones((60, 70), np.float32)))
     assert const[20:40, 20:50].all() and not const[0].any() and not const[:, -1].any()
+
+
+def test_relative_mask_is_scale_free_and_keeps_well_matched_far_surfaces():
+    """The relative mask is the same for a scene scaled by s (depth x s, variance x s²); on a
+    scene whose disparity std is uniform (every surface equally well matched) it keeps the far
+    half that the paper's min-max mask drops (its depth variance grows as z⁴)."""
+    h, w = 64, 80
+    depth = np.tile(np.linspace(1.0, 4.0, h, dtype=np.float32)[:, None], (1, w))
+    sigma_d = np.full((h, w), 0.01, np.float32)
+    yy, xx = np.mgrid[:h, :w]
+    sigma_d += 0.05 * np.exp(-((yy - 20) ** 2 + (xx - 40) ** 2) / 50.0)  # a badly matched blob
+    var = (sigma_d * depth**2) ** 2  # sigma_z = sigma_d z²
+    f = jax.jit(covariance_mask, static_argnames=("threshold", "kernel", "uncertainty"))
+    rel = np.asarray(f(var, depth, threshold=3.0, kernel=8, uncertainty="relative"))
+    for s in (0.1, 7.0):
+        scaled = np.asarray(
+            f(var * s * s, depth * s, threshold=3.0, kernel=8, uncertainty="relative")
+        )
+        np.testing.assert_array_equal(scaled, rel)
+    assert not rel[20, 40]  # the badly matched blob goes
+    assert rel[h - 12 : h - 6, 8:-8].all()  # the far end stays
+    paper = np.asarray(f(var, depth, threshold=0.2, kernel=8))
+    assert not paper[h - 12 : h - 6, 8:-8].any()  # the paper's mask drops it
