@@ -16,7 +16,8 @@ run with configs/tum.yaml + configs/cpu.yaml and the sequence's camera keys).
 Columns: PSNR (after post-processing), rendered-map depth L1, the keyframe depth error that
 tracking hands the mapper (median relative, L1), Gaussians and the run's `total_seconds`
 (tracking, mapping and the finish phase, compilation included, evaluation not). A run folder
-that already holds a metrics.json is read back, not run again.
+that already holds a metrics.json is read back, not run again (`--runs`, by default under
+~/.cache/igslam_jax/).
 
     python experiments/ablate_keyframe_depth.py [--seq fr2_desk_x2_320_s0_n120 ...]
         [--variants NAME ...] [--no-builtin] [--out experiments/results]
@@ -69,9 +70,10 @@ COLUMNS = [
 ]
 
 
-def run_one(scene: str, variant: str, out: Path) -> dict:
-    """One `igslam run` of a scene ("builtin" or a benchmark sequence name) and variant."""
-    run_dir = out / "runs" / f"{scene}__{variant.replace(', ', '_').replace(' ', '-')}"
+def run_one(scene: str, variant: str, runs: Path) -> dict:
+    """One `igslam run` of a scene ("builtin" or a benchmark sequence name) and variant, in a
+    folder under `runs`."""
+    run_dir = runs / f"{scene}__{variant.replace(', ', '_').replace(' ', '-')}"
     cmd = [*_igslam(), "run", "--out", str(run_dir), "--no-progress"]
     sets = list(VARIANTS[variant])
     if scene != "builtin":
@@ -83,7 +85,7 @@ def run_one(scene: str, variant: str, out: Path) -> dict:
         cmd += ["--config", "configs/cpu.yaml"]
         sets += seqs[scene].track_sets()
     cmd += sum((["--set", s] for s in sets), [])
-    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    runs.mkdir(parents=True, exist_ok=True)
     if not (run_dir / "metrics.json").is_file():
         log = run_dir.parent / f"{run_dir.name}.log"
         rc, _ = _run(cmd, log)
@@ -115,13 +117,16 @@ def main() -> None:
     )
     ap.add_argument("--no-builtin", action="store_true", help="skip the built-in room")
     ap.add_argument("--out", default="experiments/results", help="results folder")
+    ap.add_argument(
+        "--runs", default=str(CACHE / "ablate_keyframe_depth"), help="run folders (kept, reused)"
+    )
     args = ap.parse_args()
     scenes = ([] if args.no_builtin else ["builtin"]) + args.seq
     out = Path(args.out)
     rows = []
     for scene in scenes:
         for variant in args.variants:
-            rows.append(run_one(scene, variant, out / "ablate_keyframe_depth"))
+            rows.append(run_one(scene, variant, Path(args.runs)))
             print(table_row(rows[-1], COLUMNS), flush=True)
     title = (
         "# Keyframe depth ablation (`python experiments/ablate_keyframe_depth.py`)\n\n"

@@ -265,6 +265,9 @@ def test_every_range_is_checked_naming_its_key(key):
         ("camera.distortion=[0.1, .inf, 0, 0]", "camera.distortion"),
         ("mapping.pyramid_scales=[]", "mapping.pyramid_scales"),
         ("mapping.depth_weight=inv_cube", "mapping.depth_weight"),
+        ("mapping.mask_uncertainty=maxmin", "mapping.mask_uncertainty"),
+        ("mapping.mask_relative_threshold=-1", "mapping.mask_relative_threshold"),
+        ("tracking.upsample=bicubic", "tracking.upsample"),
         ("hyper.lr_tau=.inf", "hyper.lr_tau"),
     ],
 )
