@@ -9,6 +9,7 @@ data:
   max_frames: 0
 tracking:
   update_operator: matcher
+  upsample: confidence         # BA grid -> full resolution: confidence | guided | bilinear
   kf_max: 216
   warmup: 8
   frontend_window: 16
@@ -51,7 +52,7 @@ mapping:
   uncovered_alpha: 0.5
   uncovered_depth: 0.1
   covariance_mask: true        # paper; false reproduces the official code (mask never applied)
-  mask_uncertainty: minmax     # paper: min-max normalised variance; relative = sigma_z/z / median
+  mask_uncertainty: relative   # sigma_z/z over its median; minmax = the paper's normalised variance
   mask_relative_threshold: 3.0 # relative: pixels above 3 medians (max-filtered) are dropped
   depth_weight: inv_std        # official code 1/sigma; inv_var = the paper's inverse variance
   densify_every: 150
