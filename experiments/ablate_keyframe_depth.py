@@ -20,7 +20,7 @@ that already holds a metrics.json is read back, not run again (`--runs`, by defa
 ~/.cache/igslam_jax/).
 
     python experiments/ablate_keyframe_depth.py [--seq fr2_desk_x2_320_s0_n120 ...]
-        [--variants NAME ...] [--no-builtin] [--out experiments/results]
+        [--variants NAME ...] [--no-builtin] [--existing] [--out experiments/results]
 """
 
 from __future__ import annotations
@@ -70,10 +70,15 @@ COLUMNS = [
 ]
 
 
+def run_name(scene: str, variant: str) -> str:
+    """The run folder's name."""
+    return f"{scene}__{variant.replace(', ', '_').replace(' ', '-')}"
+
+
 def run_one(scene: str, variant: str, runs: Path) -> dict:
     """One `igslam run` of a scene ("builtin" or a benchmark sequence name) and variant, in a
     folder under `runs`."""
-    run_dir = runs / f"{scene}__{variant.replace(', ', '_').replace(' ', '-')}"
+    run_dir = runs / run_name(scene, variant)
     cmd = [*_igslam(), "run", "--out", str(run_dir), "--no-progress"]
     sets = list(VARIANTS[variant])
     if scene != "builtin":
@@ -116,6 +121,9 @@ def main() -> None:
         "--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS), metavar="NAME"
     )
     ap.add_argument("--no-builtin", action="store_true", help="skip the built-in room")
+    ap.add_argument(
+        "--existing", action="store_true", help="run nothing: tabulate the finished runs only"
+    )
     ap.add_argument("--out", default="experiments/results", help="results folder")
     ap.add_argument(
         "--runs", default=str(CACHE / "ablate_keyframe_depth"), help="run folders (kept, reused)"
@@ -126,6 +134,8 @@ def main() -> None:
     rows = []
     for scene in scenes:
         for variant in args.variants:
+            if args.existing and not (Path(args.runs) / run_name(scene, variant)).is_dir():
+                continue
             rows.append(run_one(scene, variant, Path(args.runs)))
             print(table_row(rows[-1], COLUMNS), flush=True)
     title = (
