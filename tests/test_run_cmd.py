@@ -76,7 +76,10 @@ def test_run_directory(runs):
     assert len(tk) == m["num_keyframes"] and set(tk) <= set(t)
     assert PlyData.read(str(full / "map.ply"))["vertex"].count == m["num_gaussians"]
     renders = sorted(p.name for p in (full / "renders").glob("*.png"))
-    assert renders == [f"frame{r['frame']:06d}.png" for r in m["per_frame"]]
+    per_frame = [
+        f"frame{r['frame']:06d}{kind}.png" for r in m["per_frame"] for kind in ("", "_depth")
+    ]
+    assert renders == sorted(per_frame)  # each render, and its depth-error image
     for name in ("trajectory.png", "psnr_per_frame.png", "config.yaml"):
         assert (full / name).stat().st_size > 0
 

@@ -11,6 +11,8 @@ viewing it from another machine. Needs the `viewer` extra (viser).
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import threading
 
 import numpy as onp
@@ -54,4 +56,9 @@ def main(args: argparse.Namespace) -> int:
         pass
     finally:
         server.stop()
-    return 0
+    # Ctrl-C ends the command now. A map render still running on one of viser's callback
+    # threads (its first render compiles, minutes on a loaded CPU) would otherwise hold the
+    # interpreter's exit until it finishes; the viewer writes nothing that could be cut short.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
