@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 
 import numpy as onp
 import pytest
@@ -40,11 +41,17 @@ def served(run_dir):
         assert found, "".join(out)
         out.append(next(proc.stdout))
         assert "ssh -N -L" in out[-1]  # the forwarding hint
+        # keep reading: on a loaded machine XLA's slow-compilation warnings alone can fill the
+        # pipe, and a process blocked writing to it never gets to exit
+        threading.Thread(target=lambda: out.extend(proc.stdout), daemon=True).start()
         port = int(found.group(1))
         yield port, viser_client.scene(port)
     finally:
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=180) == 0  # a render may still be compiling on a busy machine
+        try:
+            assert proc.wait(timeout=180) == 0, "".join(out)[-4000:]
+        finally:
+            proc.kill()
 
 
 def test_scene_holds_the_run(served, run_dir):
