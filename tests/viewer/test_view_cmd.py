@@ -22,6 +22,22 @@ from igslam_jax.io.trajectory import read_tum_trajectory
 from igslam_jax.viewer.run_dir import load_run
 
 
+def _terminal_sigint() -> None:
+    """In the child before exec: SIGINT as in a terminal (default action, not blocked), whatever
+    the test worker inherited or changed."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _signal_state(pid: int) -> str:
+    """The process's blocked / ignored / caught signal masks (Linux), for a failure message."""
+    try:
+        lines = open(f"/proc/{pid}/status").read().splitlines()
+    except OSError:
+        return "no /proc status"
+    return " ".join(x for x in lines if x.startswith(("SigBlk", "SigIgn", "SigCgt", "State")))
+
+
 @pytest.fixture(scope="module")
 def served(run_dir):
     """(port, the scene a browser receives) of `igslam view run_dir --port 0`."""
@@ -30,6 +46,7 @@ def served(run_dir):
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        preexec_fn=_terminal_sigint,
     )
     try:
         out = []
@@ -49,9 +66,12 @@ def served(run_dir):
     finally:
         proc.send_signal(signal.SIGINT)
         try:
-            assert proc.wait(timeout=180) == 0, "".join(out)[-4000:]
+            code = proc.wait(timeout=180)
+        except subprocess.TimeoutExpired:
+            code = f"still running; {_signal_state(proc.pid)}"
         finally:
             proc.kill()
+        assert code == 0, f"{code}\n" + "".join(out)[-4000:]
 
 
 def test_scene_holds_the_run(served, run_dir):
