@@ -69,8 +69,9 @@ class TrackerState:
             keyframe of last resort, see `track.track_step`).
         last_features: `operator.FrameFeatures` of the previous input frame.
         last_tstamp: () float32 its timestamp.
-        last_flow: () float32 its motion-filter flow when it was trusted and did not become a
-            keyframe, else 0.
+        last_flow: () float32 its motion-filter flow against the last keyframe when it was
+            trusted and did not become a keyframe (against the fallback keyframe, the frame
+            before it, when that was inserted in its step), else 0.
         initialized: () bool, the warmup initialisation has run.
         frames: () int32 frames seen.
         last_global: () int32 keyframe count at the last global BA.

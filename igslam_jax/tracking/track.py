@@ -179,6 +179,17 @@ def track_step(
         (count > 0) & dec.skipped & image_ok & ~duplicate
         & (state.last_flow >= FALLBACK_SHARE * hyper.motion_thresh)
     )  # fmt: skip
+    # The current frame was measured against the old keyframe only: measure it against the
+    # fallback keyframe too, so that the next frame can fall back on it in turn (through a
+    # fast turn every frame becomes a keyframe this way, instead of every later frame being
+    # skipped against a keyframe that the camera has left behind).
+    dec_next = jax.lax.cond(
+        fallback,
+        lambda: motion_filter.motion_filter(
+            kind, params, state.last_features, feats, hyper.motion_thresh, image_ok
+        ),
+        lambda: dec,
+    )
     want = first | ((count > 0) & dec.is_keyframe) | fallback
     room = count < kf_max
     insert = want & room & ~no_frame
@@ -258,7 +269,11 @@ def track_step(
         last_image=jnp.where(no_frame, state.last_image, image),
         last_features=_select(no_frame, state.last_features, feats),
         last_tstamp=jnp.where(no_frame, state.last_tstamp, tstamp),
-        last_flow=jnp.where(no_frame, state.last_flow, jnp.where(insert, 0.0, dec.flow)),
+        last_flow=jnp.where(
+            no_frame,
+            state.last_flow,
+            jnp.where(insert & fallback & ~lost, dec_next.flow, jnp.where(insert, 0.0, dec.flow)),
+        ),
     )
     out = dict(
         pose=state.kf.poses[jnp.maximum(state.kf.count - 1, 0)],

@@ -5,6 +5,7 @@ survived. Tiny images (64 × 48, grid 8 × 6) and short iteration budgets keep i
 from __future__ import annotations
 
 import chex
+import cv2
 import jax
 import numpy as onp
 import pytest
@@ -108,6 +109,41 @@ def test_previous_frame_becomes_keyframe_when_the_current_one_cannot_be_matched(
     assert int(kf.count) == 2
     onp.testing.assert_array_equal(kf.frame[:2], [0, 1])
     onp.testing.assert_array_equal(kf.images[1], onp.asarray(track.to_uint8(img1)))
+
+
+def _rolling_views(degrees: float, n: int, height: int = 48, width: int = 64) -> list:
+    """Centre crops of one smooth random texture, each rolled `degrees` further about the
+    optical axis than the one before."""
+    rng = onp.random.default_rng(3)
+    big = cv2.GaussianBlur(rng.random((160, 160, 3)).astype(onp.float32), (0, 0), 1.5)
+    big = (big - big.min()) / (big.max() - big.min())
+    y0, x0 = 80 - height // 2, 80 - width // 2
+    views = []
+    for k in range(n):
+        roll = cv2.getRotationMatrix2D((79.5, 79.5), k * degrees, 1.0)
+        view = cv2.warpAffine(big, roll, (160, 160), flags=cv2.INTER_LINEAR)
+        views.append(onp.ascontiguousarray(view[y0 : y0 + height, x0 : x0 + width]))
+    return views
+
+
+def test_fallback_keyframes_chain_through_a_fast_roll(run):
+    """A roll of 9 degrees per frame: each frame matches the one before it, none matches the
+    frame two back. The keyframe must follow the roll frame by frame through fallbacks;
+    before, the first fallback keyframe was never left again and every later frame was
+    skipped against it."""
+    step = run[0]
+    cfg = load_config(None, OVERRIDES)
+    views = _rolling_views(9.0, 6)
+    feats = [track.operator.encode("matcher", None, im) for im in views]
+    near = track.motion_filter.motion_filter("matcher", None, feats[0], feats[1], 1e9, True)
+    far = track.motion_filter.motion_filter("matcher", None, feats[0], feats[2], 1e9, True)
+    assert not bool(near.skipped) and bool(far.skipped)  # the premise of the test
+    hyper = cfg.hyper.to_hyper(motion_thresh=1.5 * float(near.flow))  # no frame is a keyframe
+    state = track.init_tracker(cfg)
+    for t, img in enumerate(views):
+        state, _ = step(state, img, onp.float32(t / 6.0), None, hyper)
+    kf = jax.device_get(state.kf)
+    onp.testing.assert_array_equal(kf.frame[: int(kf.count)], [0, 1, 2, 3, 4])
 
 
 def test_track_sequence_final_ba_in_the_step_and_filler(monkeypatch):
