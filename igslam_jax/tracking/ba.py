@@ -293,10 +293,16 @@ def solve_step(
 ) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
     """One damped GN step: Cholesky solve of the reduced system, depth back-substitution.
 
+    Levenberg–Marquardt on both blocks: every depth's diagonal C (data term plus η) is scaled by
+    1 + lm before the Schur complement, and the reduced pose system gets ep + lm·S on its
+    diagonal. The depth term is relative to each depth's own information, so it damps by the
+    same share of the Newton step whatever the scale of the weights, the baseline or the grid.
+
     Args:
         lin: normal equations.
         free: (N,) bool optimised poses.
-        lm, ep: () traced damping, `S_dd += ep + lm·S_dd` on the reduced system's diagonal.
+        lm, ep: () traced damping: `C *= 1 + lm`, then `S_dd += ep + lm·S_dd` on the reduced
+            system's diagonal.
         motion_only: static; poses only, depths untouched.
         backsub_quirk: static; DROID's back-substitution skips the coupling to the first free pose.
 
@@ -306,6 +312,8 @@ def solve_step(
         system over free poses), `ill_conditioned`.
     """
     n = free.shape[0]
+    if not motion_only:
+        lin = dataclasses.replace(lin, C=lin.C * (1.0 + lm))
     S, b = reduced_system(lin, free, motion_only=motion_only)
     free6 = jnp.repeat(free, 6)
     diag = jnp.diagonal(S)

@@ -25,6 +25,10 @@ def global_ba(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
     """GO-SLAM/IG-SLAM `dense_ba` over every keyframe: a fresh flow-distance graph (at most
     `(radius + 2)·2·count` edges, `global_e_max` slots), `global_iters` operator steps with
     `ba_iters` GN iterations each on all KF_MAX slots (damping `Hyper.global_lm/ep`).
+    Every edge is refined from its current reprojection (never `fresh`): the graph only joins
+    keyframes whose estimates already overlap, and the coarse pyramid levels would move
+    correctly matched pixels by the misalignment of their surroundings (on a 300-frame EuRoC
+    V1_02 window a fresh first step took the keyframe ATE from 0.47 to 4.5 cm).
 
     Skipped (state unchanged) when the graph has fewer than 3 edges. Depth covariances are not
     recomputed (as IG-SLAM); upsampled disparities are.
@@ -43,12 +47,12 @@ def global_ba(state: TrackerState, params: Any, hyper: Hyper, *, cfg: SlamConfig
     net = kf.features.net[ii]
     fixed = (jnp.arange(n) < tc.fix_gauge) | ~kf.valid
 
-    def body(carry, step):
+    def body(carry, _):
         poses, disps, damping, target, weight, net = carry
         coords1 = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
         out = operator.update(
             kind, params, kf.features, net, ii, jj, coords1, target, valid,
-            jnp.full(valid.shape, step == 0), forward_backward=tc.matcher_fb,
+            jnp.zeros(valid.shape, bool), forward_backward=tc.matcher_fb,
             robust_k=tc.robust_k,
         )  # fmt: skip
         v4 = valid[:, None, None, None]

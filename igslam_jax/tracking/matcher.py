@@ -1,8 +1,9 @@
 """The weight-free update operator `matcher`.
 
 Same interface as DROID's update operator: for every grid pixel of each edge (i → j) it returns a
-flow revision Δ (target = coords1 + Δ, 1/8-grid px) and a 2-channel confidence weight in [0, 1],
-and `matcher_damping` gives the damping η. No learned parameters.
+flow revision Δ (target = coords1 + Δ, 1/8-grid px) and a 2-channel confidence weight in [0, 1].
+It adds no depth damping η of its own (BA's Levenberg–Marquardt term damps the depths, see
+`ba.solve_step`). No learned parameters.
 
 Default: pyramidal Lucas–Kanade. Translational inverse-compositional LK of a Gaussian-weighted
 (2r+1)² window around each grid pixel (8u, 8v) of i, zero-mean (robust to brightness offsets),
@@ -52,7 +53,6 @@ from igslam_jax.tracking.matcher_features import (
 __all__ = [
     "MatcherFeatures",
     "texture_weight",
-    "matcher_damping",
     "matcher_features",
     "matcher_update",
     "matcher_update_edges",
@@ -64,7 +64,6 @@ TEXTURE_SCALE = 2e-4  # λ_min of half confidence (gray² / px², window weights
 TEXTURE_DIAGONAL = 200.0  # ... at a working image of this diagonal (px); see `texture_scale`
 NCC_FLOOR = 0.5  # zero-mean NCC at or below which the photometric confidence is 0
 FB_SCALE = 1.0  # forward–backward error (full-res px) of confidence 1/e
-ETA_MIN, ETA_MAX = 1e-3, 1e-2  # damping range (DROID's η = 0.01·softplus(·) is of this size)
 _EPS = 1e-12  # guards divisions by sums of squared intensities (grayscale in [0, 1])
 DET_REG = 1e-6  # LK normal matrix determinant floor, relative to its squared trace
 REFINE_LEVELS = 2  # pyramid levels of LK from a start within ~a grid pixel (not `fresh`)
@@ -408,15 +407,3 @@ def matcher_update_edges(
     inverse = jnp.argsort(order)
     return tuple(x.reshape(-1, *x.shape[2:])[:e][inverse] for x in (delta, weight))
 
-
-def matcher_damping(weight: jax.Array) -> jax.Array:
-    """Confidence-derived damping η: ETA_MIN where fully confident, up to ETA_MAX at weight 0.
-
-    Args:
-        weight: (..., h, w, 2) matcher weights (e.g. averaged over the edges of a source frame).
-
-    Returns:
-        (..., h, w) η, to be used like DROID's (BA adds 0.2·η to the depth-block diagonal).
-    """
-    wbar = jnp.clip(jnp.mean(weight, -1), 0.0, 1.0)
-    return ETA_MIN + (ETA_MAX - ETA_MIN) * (1.0 - wbar)

@@ -5,7 +5,9 @@ update operator is an interface; `cfg.tracking.update_operator` selects (statica
 
 * `matcher` (default, no weights): `igslam_jax.tracking.matcher` — correlation search + LK
   refinement on training-free features; no hidden state (`C_NET = 0`), no upsampling mask
-  (depth maps are upsampled bilinearly), damping from `matcher_damping`. Its weights are
+  (depth maps are upsampled bilinearly), no depth damping (η = 0: BA's Levenberg–Marquardt
+  term is relative to each depth's own information, where an absolute η from confidences held
+  the depths of short-baseline keyframes near their start and let the scale drift). Its weights are
   multiplied by a Cauchy factor of each revision against the edge's median revision
   (`robust_weight`, `tracking.robust_k`, default 3): matcher outliers keep a high confidence
   otherwise, and BA would follow them.
@@ -110,15 +112,6 @@ def _take(tree: Any, idx: jax.Array) -> Any:
     return jax.tree_util.tree_map(lambda x: x[idx], tree)
 
 
-def _segment_mean(x: jax.Array, ii: jax.Array, valid: jax.Array, n: int) -> jax.Array:
-    """Mean of per-edge maps x (E, h, w) over the valid edges of each source. Returns (N, h, w)."""
-    wgt = valid.astype(x.dtype)
-    seg = jnp.where(valid, ii, 0)
-    total = jax.ops.segment_sum(jnp.where(valid[:, None, None], x, 0.0), seg, n)
-    count = jax.ops.segment_sum(wgt, seg, n)
-    return total / jnp.maximum(count, 1.0)[:, None, None]
-
-
 def update(
     kind: str,
     params: Any,
@@ -173,9 +166,8 @@ def update(
     )
     if robust_k > 0:
         weight = weight * robust_weight(delta, weight, robust_k)
-    mean_w = jnp.stack([_segment_mean(weight[..., c], ii, valid, n) for c in range(2)], -1)
-    eta = matcher.matcher_damping(mean_w)
     h, w = coords1.shape[1:3]
+    eta = jnp.zeros((n, h, w), coords1.dtype)
     upmask = jnp.zeros((n, h, w, 0), coords1.dtype)
     return UpdateOutput(net, delta, weight, eta, upmask)
 

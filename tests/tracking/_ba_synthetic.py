@@ -16,15 +16,16 @@ import numpy as onp
 from igslam_jax.geometry import lie
 
 
-def make_problem(n=3, h=6, w=8, seed=0, all_pairs=True):
+def make_problem(n=3, h=6, w=8, seed=0, all_pairs=True, baseline=1.0):
     """Ground-truth poses (n, 7), smooth disps (n, h, w), intrinsics (4,), edges, exact targets,
-    random weights. float64 numpy / jax arrays (call under x64)."""
+    random weights. float64 numpy / jax arrays (call under x64). `baseline` scales the camera
+    path (0.25 m between neighbours at 1)."""
     rng = onp.random.default_rng(seed)
     intr = jnp.array([0.9 * w, 0.9 * w, (w - 1) / 2, (h - 1) / 2])
     c2w = []
     for k in range(n):
         ang = 0.04 * rng.standard_normal(3)
-        pos = onp.array([0.25 * k, 0.05 * onp.sin(k), 0.03 * k])
+        pos = baseline * onp.array([0.25 * k, 0.05 * onp.sin(k), 0.03 * k])
         c2w.append(onp.concatenate([ang, pos]))
     poses = []
     for c in c2w:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 
 import chex
+import cv2
 import jax
 import jax.numpy as jnp
 import numpy as onp
@@ -12,7 +13,7 @@ import pytest
 from _ba_synthetic import dense_normal_equations, make_problem, perturb
 
 from igslam_jax.geometry import lie
-from igslam_jax.tracking import ba
+from igslam_jax.tracking import ba, frontend, operator
 
 # Jitted once per shape: the same calls dispatched op by op compile one program per primitive
 # (float64), which took most of these tests' time.
@@ -54,6 +55,9 @@ def _dense_step(prob, poses, disps, fixed, lm, ep, *, motion_only=False, quirk=F
         S = Hpp
         x = jnp.linalg.solve(Hpp + jnp.diag(ep + lm * jnp.diag(S)), g[:m])
         return x, None
+    # Levenberg–Marquardt on the depth diagonal (each depth couples only with itself there)
+    Hdd = (1.0 + lm) * Hdd
+    H = H.at[m:, m:].set(jnp.diag(Hdd))
     S = Hpp - (Hpd / Hdd) @ Hpd.T
     Hd = H.at[:m, :m].add(jnp.diag(ep + lm * jnp.diag(S)))
     x = jnp.linalg.solve(Hd, g)
@@ -106,6 +110,36 @@ def test_converges_to_ground_truth_and_gauge_is_held(x64):
     assert onp.array_equal(onp.asarray(poses[:2]), onp.asarray(poses0[:2]))  # bit-identical
     assert float(m["cost"][-1]) < 1e-12 * float(m["cost"][0]) + 1e-20
     assert not bool(m["ill_conditioned"])
+
+
+def test_depths_converge_on_a_short_baseline_with_the_matchers_damping(x64):
+    """The depth damping must be relative to each depth's own information. The matcher's former
+    absolute damping (eta of 1e-3 to 1e-2 from its confidences) outweighed the information of
+    keyframes a few centimetres apart, so within the frontend's iteration budget BA left their
+    depths near the start and the scale drifted (a 300-frame EuRoC V1_02 window: keyframe ATE
+    4.7 cm, 0.5 cm without it). A chain at a tenth of the baseline must converge like the
+    full one, with the damping the matcher hands BA."""
+    rng = onp.random.default_rng(0)
+    images = [
+        cv2.GaussianBlur(rng.random((48, 64, 3)).astype(onp.float32), (0, 0), 2.0) for _ in range(2)
+    ]
+    feats = jax.tree_util.tree_map(
+        lambda *x: jnp.stack(x), *[operator.encode("matcher", None, im) for im in images]
+    )
+    grid = jnp.stack(jnp.meshgrid(jnp.arange(8.0), jnp.arange(6.0), indexing="xy"), -1)[None]
+    edge = jnp.zeros(1, jnp.int32), jnp.ones(1, jnp.int32)
+    out = operator.update(
+        "matcher", None, feats, jnp.zeros((1, 6, 8, 0)), *edge, grid, grid, jnp.ones(1, bool)
+    )
+    eta = frontend.depth_damping(out.eta[0])  # (6, 8), what the tracker's BA adds
+    for baseline in (1.0, 0.1):
+        prob = make_problem(n=5, h=6, w=8, all_pairs=False, baseline=baseline)
+        prob["eta"] = jnp.broadcast_to(eta, prob["disps"].shape)
+        poses0, disps0 = perturb(prob, rot=0.01, trans=0.02 * baseline, disp=0.1, n_fixed=2)
+        fixed = ba.gauge_mask(5, 2)
+        _, disps, _ = ba.ba(_problem(prob, poses0, disps0, fixed), 1e-4, 0.1, iters=12)
+        err = onp.abs(onp.asarray(disps) / onp.asarray(prob["disps"]) - 1)  # from 10 %
+        assert onp.median(err) < 3e-3 and err.max() < 2e-2, (baseline, err.max())
 
 
 def test_invalid_edges_change_no_output_bit(x64):

@@ -11,10 +11,7 @@ import pytest
 from igslam_jax.config import load_config
 from igslam_jax.data.synthetic import SyntheticDataset
 from igslam_jax.tracking.matcher import (
-    ETA_MAX,
-    ETA_MIN,
     _search,
-    matcher_damping,
     matcher_features,
     matcher_update,
     matcher_update_edges,
@@ -240,15 +237,6 @@ def test_sample_windows_matches_opencv_remap():
         my = onp.clip(cy + o[:, None] + 0 * o[None, :], 0, 29).astype(onp.float32)
         want = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         onp.testing.assert_allclose(got[k], want, atol=2e-3)
-
-
-def test_damping_range():
-    w = jnp.stack([jnp.ones((3, 4, 2)), jnp.zeros((3, 4, 2)), jnp.full((3, 4, 2), 0.5)])
-    eta = matcher_damping(w)
-    assert eta.shape == (3, 3, 4)
-    onp.testing.assert_allclose(eta[0], ETA_MIN)
-    onp.testing.assert_allclose(eta[1], ETA_MAX)
-    onp.testing.assert_allclose(eta[2], 0.5 * (ETA_MIN + ETA_MAX), rtol=1e-6)
 
 
 def test_runs_at_512x384(frames):
