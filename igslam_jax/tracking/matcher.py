@@ -406,4 +406,3 @@ def matcher_update_edges(
     delta, weight = jax.lax.map(one, tuple(split(x) for x in args))
     inverse = jnp.argsort(order)
     return tuple(x.reshape(-1, *x.shape[2:])[:e][inverse] for x in (delta, weight))
-
