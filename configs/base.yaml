@@ -51,7 +51,11 @@ mapping:
   insert_mask: all             # code: every sampled pixel; uncovered = where the map misses
   uncovered_alpha: 0.5
   uncovered_depth: 0.1
-  covariance_mask: true        # paper; false reproduces the official code (mask never applied)
+  # Off, as the official code (which builds the mask but never applies it). The paper applies
+  # it; with BA's depth covariance no longer flattened by a damping prior it drops 3 dB on the
+  # built-in room (30.2 against 32.8 dB) and no-mask won on the real-motion sequences too
+  # (docs/benchmarks.md, "Keyframe depth hand-off").
+  covariance_mask: false
   mask_uncertainty: relative   # sigma_z/z over its median; minmax = the paper's normalised variance
   mask_relative_threshold: 3.0 # relative: pixels above 3 medians (max-filtered) are dropped
   depth_weight: inv_std        # official code 1/sigma; inv_var = the paper's inverse variance
