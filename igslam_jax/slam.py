@@ -363,11 +363,11 @@ def finish(
             b.update(1)
     tracker, mapper = state.tracker, lap("map_remaining", state.mapper)
     if initialized:
-        poses = filler.fill_trajectory(
+        poses, held = filler.fill_trajectory(
             tracker, dataset, state.params, state.hyper, cfg=cfg, progress=progress
         )
     else:
-        poses = filler.hold_trajectory(tracker, len(dataset))
+        poses, held = filler.hold_trajectory(tracker, len(dataset))
     lap("filler", poses)
     do_post = cfg.mapping.post_processing if post_processing is None else post_processing
     no_post = None
@@ -387,6 +387,7 @@ def finish(
     c2w = onp.asarray(lie.c2w_matrix_from_pose(jnp.asarray(poses)), onp.float64)
     metrics = {k: v.item() for k, v in jax.device_get(tracker.metrics).items()}
     metrics.update({k: int(v) for k, v in jax.device_get(mapper_metrics(mapper)).items()})
+    metrics["filler_held"] = int(held.sum())
     metrics["finish_seconds"] = seconds
     return SlamResult(
         timestamps=onp.asarray(dataset.timestamps, onp.float64),

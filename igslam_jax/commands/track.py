@@ -91,6 +91,7 @@ def main(args: argparse.Namespace) -> int:
     print(
         f"tracked {full['num_frames']} frames, {full['num_keyframes']} keyframes, "
         f"{full['fps']:.2f} fps, ATE {ate_s}; lost {m['tracking_lost']}, skipped {m['skipped']}"
+        f", held {m['filler_held']}"
         f" -> {out}"
     )
     return 0

@@ -7,7 +7,11 @@ after t; k0 when t is past the last keyframe):
    or past the last keyframe by constant velocity (`extrapolate`);
 2. edges k0 → t and k1 → t with the keyframes' depths, the frame's own features;
 3. `filler_iters` operator steps, each followed by `ba_iters` motion-only GN iterations on the
-   frame's pose alone (keyframes fixed).
+   frame's pose alone (keyframes fixed);
+4. if the frame's edges then match under `LOST_MATCHED` of what they could
+   (`operator.matched_share`; the camera turned to where the keyframes see nothing, or the frame
+   is blurred or blank), the frame keeps the step-1 guess and is counted as held: a pose fitted
+   to unmatched flow can land anywhere.
 
 Frames are processed in chunks of `CHUNK` (one compiled program for every chunk; the last chunk
 is padded). Keyframes keep their buffer pose. Host side: `fill_trajectory` reads the
@@ -33,6 +37,7 @@ from igslam_jax.tracking import ba, operator
 from igslam_jax.tracking.state import KeyframeBuffer
 
 CHUNK = 16
+LOST_MATCHED = 0.25  # matched share of a frame's edges below which its guess is kept
 
 
 def bracket(kf: KeyframeBuffer, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -66,6 +71,14 @@ def extrapolate(kf: KeyframeBuffer, k0: jax.Array, t: jax.Array) -> jax.Array:
     return lie.interpolate(kf.poses[prev], kf.poses[k0], 1.0 + r)
 
 
+def guess(kf: KeyframeBuffer, t: jax.Array) -> jax.Array:
+    """The unrefined pose (7,) of frame t: SE3 interpolation between its bracketing keyframes,
+    or past the last keyframe `extrapolate`."""
+    k0, k1, s = bracket(kf, t)
+    inside = lie.interpolate(kf.poses[k0], kf.poses[k1], s)
+    return jnp.where(k1 == k0, extrapolate(kf, k0, t), inside)
+
+
 def fill_frame(
     kf: KeyframeBuffer,
     feats: operator.FrameFeatures,
@@ -75,14 +88,11 @@ def fill_frame(
     *,
     cfg: SlamConfig,
 ) -> jax.Array:
-    """World→camera pose (7,) of frame t with features `feats` (no leading axis)."""
+    """World→camera pose (7,) of frame t with features `feats` (no leading axis), refined from
+    the guess, and the matched share () of its edges at that pose."""
     tc = cfg.tracking
-    k0, k1, s = bracket(kf, t)
-    pose0 = jnp.where(
-        k1 == k0,
-        extrapolate(kf, k0, t),
-        lie.interpolate(kf.poses[k0], kf.poses[k1], s),
-    )
+    k0, k1, _ = bracket(kf, t)
+    pose0 = guess(kf, t)
     poses = jnp.stack([kf.poses[k0], kf.poses[k1], pose0])
     h, w = kf.disps.shape[1:]
     disps = jnp.stack([kf.disps[k0], kf.disps[k1], jnp.ones((h, w), kf.disps.dtype)])
@@ -99,7 +109,7 @@ def fill_frame(
     target = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
 
     def body(carry, step):
-        poses, net, target = carry
+        poses, net, target, _ = carry
         coords1 = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
         out = operator.update(
             tc.update_operator, params, three, net, ii, jj, coords1, target, valid,
@@ -111,11 +121,17 @@ def fill_frame(
             poses, disps, kf.intrinsics, ii, jj, target, out.weight, eta, valid, fixed
         )
         poses, _, _ = ba.ba(problem, hyper.ba_lm, hyper.ba_ep, iters=tc.ba_iters, motion_only=True)
-        return (poses, out.net, target), None
+        return (poses, out.net, target, out.weight), None
 
-    (poses, _, _), _ = jax.lax.scan(body, (poses, net, target), jnp.arange(tc.filler_iters))
+    weight = jnp.zeros((2, h, w, 2), kf.disps.dtype)
+    init = (poses, net, target, weight)
+    (poses, _, _, weight), _ = jax.lax.scan(body, init, jnp.arange(tc.filler_iters))
+    coords = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
+    sources = jax.tree_util.tree_map(lambda x: x[:2], three)  # the two keyframes
+    matchable = jax.vmap(lambda f: operator.matchable(tc.update_operator, f))(sources)
+    share = operator.matched_share(weight, matchable, coords, valid)
     pose = poses[2]
-    return jnp.where(jnp.all(jnp.isfinite(pose)), pose, pose0)
+    return jnp.where(jnp.all(jnp.isfinite(pose)), pose, pose0), share
 
 
 @functools.partial(jax.jit, static_argnames="cfg")
@@ -137,14 +153,16 @@ def fill_chunk(
         params, hyper, cfg: as `track.track_step`.
 
     Returns:
-        (F, 7) world→camera poses.
+        (F, 7) world→camera poses and (F,) bool `held`: the frame kept its guess (step 4).
     """
     kind = cfg.tracking.update_operator
 
     def one(image, t):
         image = jnp.clip(jnp.nan_to_num(image, nan=0.0), 0.0, 1.0)
         feats = operator.encode(kind, params, image)
-        return fill_frame(kf, feats, t, params, hyper, cfg=cfg)
+        pose, share = fill_frame(kf, feats, t, params, hyper, cfg=cfg)
+        held = share <= LOST_MATCHED
+        return jnp.where(held, guess(kf, t), pose), held
 
     return jax.lax.map(lambda a: one(*a), (images, frames))
 
@@ -170,8 +188,9 @@ def precompile(
 
 def fill_trajectory(
     state, dataset, params: Any, hyper: Hyper, *, cfg: SlamConfig, progress: bool = False
-) -> onp.ndarray:
-    """World→camera poses (N, 7) of every frame of `dataset` (host loop over chunks).
+) -> tuple[onp.ndarray, onp.ndarray]:
+    """World→camera poses (N, 7) of every frame of `dataset` (host loop over chunks), and (N,)
+    bool `held`: the frames whose edges did not match, which kept their guess.
 
     Keyframes take their buffer pose; only the other frames are read again and filled. The
     images of the next chunk are read while the device fills the current one. `progress`
@@ -179,6 +198,7 @@ def fill_trajectory(
     """
     n = len(dataset)
     out = onp.zeros((n, 7), onp.float32)
+    held = onp.zeros(n, bool)
     valid, kf_frame, kf_poses = jax.device_get((state.kf.valid, state.kf.frame, state.kf.poses))
     out[kf_frame[valid]] = kf_poses[valid]
     todo = sorted(set(range(n)) - set(kf_frame[valid].tolist()))
@@ -195,24 +215,27 @@ def fill_trajectory(
     images = read(chunks[0]) if chunks else None
     for c, idx in enumerate(chunks):
         frames = onp.asarray(idx + [idx[-1]] * (CHUNK - len(idx)), onp.int32)
-        poses = fill_chunk(state.kf, images, frames, params, hyper, cfg=cfg)  # dispatched
+        poses, kept = fill_chunk(state.kf, images, frames, params, hyper, cfg=cfg)  # dispatched
         if c + 1 < len(chunks):
             images = read(chunks[c + 1])  # while the device fills this chunk
         out[idx] = onp.asarray(poses)[: len(idx)]
+        held[idx] = onp.asarray(kept)[: len(idx)]
         bar.update(len(idx))
     bar.close()
-    return out
+    return out, held
 
 
-def hold_trajectory(state, n: int) -> onp.ndarray:
+def hold_trajectory(state, n: int) -> tuple[onp.ndarray, onp.ndarray]:
     """World→camera poses (N, 7): every frame takes the pose of its last keyframe at or before
     it (the first keyframe's before that), with no refinement; for a tracker that never
-    initialised, whose flat depths and unoptimised poses give the filler nothing to match."""
+    initialised, whose flat depths and unoptimised poses give the filler nothing to match.
+    Also (N,) bool `held`, as `fill_trajectory`'s: every frame but the keyframes."""
     valid, kf_frame, kf_poses = jax.device_get((state.kf.valid, state.kf.frame, state.kf.poses))
     frames, poses = kf_frame[valid], kf_poses[valid]
+    held = ~onp.isin(onp.arange(n), frames)
     if len(frames) == 0:
-        return onp.asarray(lie.identity_poses(n))
+        return onp.asarray(lie.identity_poses(n)), held
     order = onp.argsort(frames)
     frames, poses = frames[order], poses[order]
     slot = onp.clip(onp.searchsorted(frames, onp.arange(n), side="right") - 1, 0, None)
-    return onp.asarray(poses[slot], onp.float32)
+    return onp.asarray(poses[slot], onp.float32), held

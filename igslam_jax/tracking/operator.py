@@ -243,6 +243,33 @@ def matchable(kind: str, feats: FrameFeatures) -> jax.Array:
     return matcher.texture_weight(feats.fmap)
 
 
+def matched_share(
+    weight: jax.Array, matchable: jax.Array, coords: jax.Array, used: jax.Array
+) -> jax.Array:
+    """Matched share of a set of edges: the sum of their weights over the sum of what exact
+    matches could get, both over the pixels that the current estimate puts inside the target
+    frame (so the share is at most 1). A wrong pose or depth makes the matcher fail on pixels
+    that should match, so the share drops; a small overlap alone does not.
+
+    Args:
+        weight: (E, h, w, 2) the edges' confidence weights.
+        matchable: (E, h, w, 2) `matchable` of each edge's source frame (or (1, h, w, 2),
+            one frame for every edge).
+        coords: (E, h, w, 2) the source pixels reprojected into the target frame (grid px).
+        used: (E,) bool edges that count.
+
+    Returns:
+        () share in [0, 1] (0 when no edge is used).
+    """
+    h, w = coords.shape[1:3]
+    x, y = coords[..., 0], coords[..., 1]
+    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
+    mask = used[:, None, None] & inside  # the matcher may also weight a pixel just outside
+    got = jnp.sum(jnp.where(mask, weight[..., 0], 0.0))
+    could = jnp.sum(jnp.where(mask, matchable[..., 0], 0.0))
+    return got / jnp.maximum(could, 1e-9)
+
+
 UPSAMPLERS = ("confidence", "guided", "bilinear")
 CONFIDENCE_SPREAD = 3.0  # relative disparity std, in image medians, at which confidence is 1/2
 

@@ -92,30 +92,16 @@ def _bump(metrics: dict, **inc) -> dict:
 
 
 def _new_kf_matched(state: TrackerState, matchable: jax.Array) -> jax.Array:
-    """Matched share of the newest keyframe's edges after its frontend step.
-
-    Over the edges out of the newest keyframe: the sum of their weights over the sum of what
-    an exact match could get, both over the pixels that the current pose and depth put inside
-    the target frame (so the share is at most 1). A wrong pose or depth makes the matcher fail
-    on pixels that should match, so the share drops; a small overlap alone does not.
+    """`operator.matched_share` of the edges out of the newest keyframe after its frontend step.
 
     Args:
         state: tracker state after the frontend step.
         matchable: (h, w, 2) `operator.matchable` of the newest keyframe.
     """
     e, kf = state.edges, state.kf
-    k = kf.count - 1
-    out = e.valid & (e.ii == k)
-    h, w = kf.disps.shape[1:]
     coords = projective.reproject(kf.poses, kf.disps, kf.intrinsics, e.ii, e.jj).coords
-    inside = (
-        (coords[..., 0] >= 0) & (coords[..., 0] <= w - 1) & (coords[..., 1] >= 0)
-        & (coords[..., 1] <= h - 1)
-    )  # fmt: skip
-    used = out[:, None, None] & inside  # the matcher may also weight a pixel just outside
-    got = jnp.sum(jnp.where(used, e.weight[..., 0], 0.0))
-    could = jnp.sum(jnp.where(used, matchable[None, ..., 0], 0.0))
-    return got / jnp.maximum(could, 1e-9)
+    used = e.valid & (e.ii == kf.count - 1)
+    return operator.matched_share(e.weight, matchable[None], coords, used)
 
 
 def _finite(state: TrackerState) -> jax.Array:
@@ -206,7 +192,7 @@ def track_step(
         # the last keyframe's depth seen from there (`depth_warp`), not at a constant: its
         # edges then start near their targets, well inside the matcher's capture range.
         def guess():
-            pose = filler.fill_frame(st.kf, new_feats, new_frame, params, hyper, cfg=cfg)
+            pose, _ = filler.fill_frame(st.kf, new_feats, new_frame, params, hyper, cfg=cfg)
             disp = depth_warp.warp_disparity(
                 kf.poses[last], kf.disps[last], pose, kf.intrinsics, kf.disps[count, 0, 0]
             )
@@ -374,9 +360,11 @@ def track_sequence(
     t_track = time.perf_counter() - t_start
     t0 = time.perf_counter()
     if bool(state.initialized):
-        poses = filler.fill_trajectory(state, dataset, params, hyper, cfg=cfg, progress=progress)
+        poses, held = filler.fill_trajectory(
+            state, dataset, params, hyper, cfg=cfg, progress=progress
+        )
     else:  # flat depth, unoptimised poses: nothing for the filler to match against
-        poses = filler.hold_trajectory(state, n)
+        poses, held = filler.hold_trajectory(state, n)
     seconds["filler"] = time.perf_counter() - t0
     t_total = time.perf_counter() - t_start
     t_first = seconds["first_step"]
@@ -389,6 +377,7 @@ def track_sequence(
     metrics.update(
         num_frames=n,
         num_keyframes=k,
+        filler_held=int(held.sum()),
         track_seconds=t_track,
         total_seconds=t_total,
         first_frame_seconds=t_first,

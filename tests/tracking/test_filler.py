@@ -1,6 +1,6 @@
 """Trajectory filler: keyframe bracketing against numpy `searchsorted`, the pose of a
-non-keyframe refined from two ground-truth keyframes of the synthetic scene, and the whole
-trajectory (keyframes kept, only the other frames re-read)."""
+non-keyframe refined from two ground-truth keyframes of the synthetic scene, an unmatched frame
+held at its guess, and the whole trajectory (keyframes kept, only the other frames re-read)."""
 
 from __future__ import annotations
 
@@ -80,7 +80,7 @@ def test_fill_frame_refines_interpolated_pose():
         disps=kf.disps.at[0].set(1.0 / depth[0]).at[1].set(1.0 / depth[1]),
     )
     hyper = cfg.hyper.to_hyper()
-    pose = filler.fill_frame(kf, feats[2], jnp.asarray(t), None, hyper, cfg=cfg)
+    pose, share = filler.fill_frame(kf, feats[2], jnp.asarray(t), None, hyper, cfg=cfg)
     init = lie.interpolate(gt[a], gt[b], (t - a) / (b - a + 1e-3))
 
     def centre_error(p):
@@ -90,6 +90,7 @@ def test_fill_frame_refines_interpolated_pose():
     # Measured: 9.1 cm interpolation error -> 4.4 cm. BA on ground-truth targets from the same
     # start reaches 1e-6 m, so the remainder is the matcher's outliers (p90 0.27 grid px).
     assert err < 0.6 * err0 and err < 0.06, (err, err0)
+    assert float(share) > filler.LOST_MATCHED, float(share)
 
     # the whole trajectory: keyframes keep their buffer pose exactly, only the other frames are
     # read again, and each gets fill_frame's pose
@@ -104,7 +105,19 @@ def test_fill_frame_refines_interpolated_pose():
             return ds[i]
 
     frames = Frames()
-    out = filler.fill_trajectory(types.SimpleNamespace(kf=kf), frames, None, hyper, cfg=cfg)
+    out, held = filler.fill_trajectory(types.SimpleNamespace(kf=kf), frames, None, hyper, cfg=cfg)
     assert sorted(frames.reads) == [i for i in range(b + 1) if i not in (a, b)]
     onp.testing.assert_array_equal(out[[a, b]], kf.poses[:2])
     onp.testing.assert_allclose(out[t], pose, atol=1e-5)
+    assert not held[[a, b, t]].any()
+
+    # a frame the keyframes cannot match (here frame t turned upside down) keeps its guess.
+    # Measured: matched share 0.04; refined anyway, its centre lands 74 cm off (the guess: 9 cm)
+    upside_down = operator.encode(kind, None, jnp.asarray(ds[t].image[::-1, ::-1]))
+    moved, share = filler.fill_frame(kf, upside_down, jnp.asarray(t), None, hyper, cfg=cfg)
+    assert float(share) <= filler.LOST_MATCHED, float(share)
+    images = jnp.asarray(onp.stack([ds[t].image[::-1, ::-1], ds[t].image]))
+    kept, held = filler.fill_chunk(kf, images, jnp.asarray([t, t]), None, hyper, cfg=cfg)
+    assert held.tolist() == [True, False]
+    onp.testing.assert_allclose(kept[0], filler.guess(kf, jnp.asarray(t)), atol=1e-6)
+    onp.testing.assert_allclose(kept[1], pose, atol=1e-5)
