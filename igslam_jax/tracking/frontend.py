@@ -376,9 +376,20 @@ _UPDATE_METRICS = ("ba_cost", "ill_conditioned", "edge_overflow", "mean_weight")
 
 
 def frontend_phase(
-    state: TrackerState, init: jax.Array, params: Any, hyper: Hyper, *, cfg: SlamConfig
+    state: TrackerState,
+    init: jax.Array,
+    params: Any,
+    hyper: Hyper,
+    *,
+    cfg: SlamConfig,
+    bridge: jax.Array | bool = False,
 ) -> TrackerState:
     """Warmup initialisation (`init`) or the per-keyframe step, one program.
+
+    `bridge` () bool: the newest keyframe is a fallback keyframe (the frame after it could not
+    be matched to the keyframe before it). Its redundancy test is skipped: the second-newest
+    keyframe is the one it bridges from, and removing it would leave the new keyframe linked
+    only to older keyframes, at the larger motion that made the fallback necessary.
 
     Both are a fixed loop of `max(2·init_iters, iters1 + iters2)` slots with a single `update`
     call site (compiled once) and events at given iterations:
@@ -416,7 +427,7 @@ def frontend_phase(
         dist = bidirectional_distance(
             kf.poses, kf.disps, kf.intrinsics, (count - 3)[None], (count - 2)[None], tc.beta
         )[0]
-        redundant = ~init & ~stop & (k == tc.iters1) & (dist < hyper.keyframe_thresh)
+        redundant = ~init & ~bridge & ~stop & (k == tc.iters1) & (dist < hyper.keyframe_thresh)
         st, upmask = jax.lax.cond(
             redundant,
             functools.partial(_drop_redundant, cfg=cfg),

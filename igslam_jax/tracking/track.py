@@ -11,8 +11,8 @@ Bad input never crashes and never leaves NaN in the state:
   (matched share below `motion_filter.MIN_MATCHED`, e.g. a sudden jump), is skipped
   (`skipped`); a frame identical to the previous one is counted in `duplicate` (and is no
   keyframe: its flow is 0);
-* a new keyframe whose frontend step ends with non-finite poses, or with its edges matching
-  under `LOST_MATCHED` of what their in-view pixels could match, is rolled back
+* a new keyframe whose frontend step ends with non-finite poses, or with even its best edge
+  matching under `LOST_MATCHED` of what its in-view pixels could match, is rolled back
   (`tracking_lost`) and tracking continues from the previous keyframes.
 
 `track_sequence` runs the final global BA through the same compiled step (`FINAL_BA`: no
@@ -44,7 +44,7 @@ from igslam_jax.tracking.state import TrackerState, init_keyframes, to_uint8
 BLANK_STD = 1e-3  # image standard deviation below which a frame is blank
 DUPLICATE_TOL = 1e-6  # max |Δ| to the previous frame below which it is a duplicate
 FALLBACK_SHARE = 0.5  # share of motion_thresh the previous frame must have moved (fallback)
-LOST_MATCHED = 0.25  # matched share of the new keyframe's edges below which tracking is lost
+LOST_MATCHED = 0.25  # matched share of the new keyframe's best edge below which it is lost
 
 COUNTERS = (
     "frames", "keyframes_added", "removed", "skipped", "duplicate", "tracking_lost",
@@ -92,7 +92,13 @@ def _bump(metrics: dict, **inc) -> dict:
 
 
 def _new_kf_matched(state: TrackerState, matchable: jax.Array) -> jax.Array:
-    """`operator.matched_share` of the edges out of the newest keyframe after its frontend step.
+    """The best `operator.matched_share` among the edges out of the newest keyframe after its
+    frontend step (0 without edges).
+
+    The best edge, not all of them together: a wrong pose or depth makes every edge fail,
+    the one to the nearest keyframe included, while edges to older keyframes can fail with a
+    right estimate (motion beyond the matcher's reach, occlusion), and through a fast turn
+    they would pull a well-matched keyframe under the threshold.
 
     Args:
         state: tracker state after the frontend step.
@@ -101,7 +107,10 @@ def _new_kf_matched(state: TrackerState, matchable: jax.Array) -> jax.Array:
     e, kf = state.edges, state.kf
     coords = projective.reproject(kf.poses, kf.disps, kf.intrinsics, e.ii, e.jj).coords
     used = e.valid & (e.ii == kf.count - 1)
-    return operator.matched_share(e.weight, matchable[None], coords, used)
+    share = jax.vmap(
+        lambda w, c, u: operator.matched_share(w[None], matchable[None], c[None], u[None])
+    )(e.weight, coords, used)
+    return jnp.max(jnp.where(used, share, 0.0))
 
 
 def _finite(state: TrackerState) -> jax.Array:
@@ -208,7 +217,9 @@ def track_step(
         needs = st.initialized | (n == tc.warmup)
         new = jax.lax.cond(
             needs,
-            lambda s: frontend.frontend_phase(s, ~s.initialized, params, hyper, cfg=cfg),
+            lambda s: frontend.frontend_phase(
+                s, ~s.initialized, params, hyper, cfg=cfg, bridge=fallback
+            ),
             lambda s: s,
             st,
         )

@@ -4,9 +4,12 @@ survived. Tiny images (64 × 48, grid 8 × 6) and short iteration budgets keep i
 
 from __future__ import annotations
 
+import dataclasses
+
 import chex
 import cv2
 import jax
+import jax.numpy as jnp
 import numpy as onp
 import pytest
 
@@ -144,6 +147,52 @@ def test_fallback_keyframes_chain_through_a_fast_roll(run):
         state, _ = step(state, img, onp.float32(t / 6.0), None, hyper)
     kf = jax.device_get(state.kf)
     onp.testing.assert_array_equal(kf.frame[: int(kf.count)], [0, 1, 2, 3, 4])
+
+
+def test_fallback_keyframes_survive_the_redundancy_test(run):
+    """The same roll over more frames, with a keyframe threshold that calls every keyframe
+    redundant: after initialisation each new fallback keyframe would remove the one it bridges
+    from, and then match only the keyframe two rolls back, so tracking was lost and every later
+    frame skipped. A fallback keyframe skips the redundancy test, and the chain goes on."""
+    step = run[0]
+    cfg = load_config(None, OVERRIDES)
+    views = _rolling_views(9.0, 9)
+    feats = [track.operator.encode("matcher", None, im) for im in views[:2]]
+    near = track.motion_filter.motion_filter("matcher", None, *feats, 1e9, True)
+    hyper = cfg.hyper.to_hyper(motion_thresh=1.5 * float(near.flow), keyframe_thresh=1e6)
+    state = track.init_tracker(cfg)
+    for t, img in enumerate(views):
+        state, _ = step(state, img, onp.float32(t / 6.0), None, hyper)
+    kf, m = jax.device_get((state.kf, state.metrics))
+    onp.testing.assert_array_equal(kf.frame[: int(kf.count)], range(8))
+    assert int(m["tracking_lost"]) == 0 and int(m["removed"]) == 0
+
+
+def test_a_keyframe_is_lost_only_when_its_best_edge_fails():
+    """Two edges out of the newest keyframe, one matched at 0.8 of what its pixels could get,
+    one at 0.1 (an older keyframe beyond the matcher's reach): the keyframe's matched share is
+    the best edge's, 0.8, not their mean, which a fast turn would push under the threshold."""
+    cfg = load_config(None, OVERRIDES)
+    state = track.init_tracker(cfg)
+    kf, e = state.kf, state.edges
+    h, w = kf.disps.shape[1:]
+    rng = onp.random.default_rng(0)
+    matchable = jnp.asarray(rng.uniform(0.2, 1.0, (h, w, 2)), jnp.float32)
+    kf = dataclasses.replace(kf, count=jnp.asarray(3), valid=jnp.arange(kf.valid.shape[0]) < 3)
+    edges = [(2, 0, 0.1), (2, 1, 0.8), (0, 1, 0.0)]  # (ii, jj, matched fraction)
+    weight = e.weight
+    for k, (_, _, f) in enumerate(edges):
+        weight = weight.at[k].set(f * matchable)
+    n = len(edges)
+    e = dataclasses.replace(
+        e,
+        ii=e.ii.at[:n].set([a for a, _, _ in edges]),
+        jj=e.jj.at[:n].set([b for _, b, _ in edges]),
+        valid=e.valid.at[:n].set(True),
+        weight=weight,
+    )
+    share = track._new_kf_matched(dataclasses.replace(state, kf=kf, edges=e), matchable)
+    assert float(share) == pytest.approx(0.8, rel=1e-5)
 
 
 def test_track_sequence_final_ba_in_the_step_and_filler(monkeypatch):
