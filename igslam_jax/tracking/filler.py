@@ -8,7 +8,7 @@ after t; k0 when t is past the last keyframe):
 2. edges k0 → t and k1 → t with the keyframes' depths, the frame's own features;
 3. `filler_iters` operator steps, each followed by `ba_iters` motion-only GN iterations on the
    frame's pose alone (keyframes fixed);
-4. if the frame's edges then match under `LOST_MATCHED` of what they could
+4. if the frame's edges then match under `operator.LOST_MATCHED` of what they could
    (`operator.matched_share`; the camera turned to where the keyframes see nothing, or the frame
    is blurred or blank), the frame keeps the step-1 guess and is counted as held: a pose fitted
    to unmatched flow can land anywhere.
@@ -37,7 +37,6 @@ from igslam_jax.tracking import ba, operator
 from igslam_jax.tracking.state import KeyframeBuffer
 
 CHUNK = 16
-LOST_MATCHED = 0.25  # matched share of a frame's edges below which its guess is kept
 
 
 def bracket(kf: KeyframeBuffer, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -87,7 +86,7 @@ def fill_frame(
     hyper: Hyper,
     *,
     cfg: SlamConfig,
-) -> jax.Array:
+) -> tuple[jax.Array, jax.Array]:
     """World→camera pose (7,) of frame t with features `feats` (no leading axis), refined from
     the guess, and the matched share () of its edges at that pose."""
     tc = cfg.tracking
@@ -161,7 +160,7 @@ def fill_chunk(
         image = jnp.clip(jnp.nan_to_num(image, nan=0.0), 0.0, 1.0)
         feats = operator.encode(kind, params, image)
         pose, share = fill_frame(kf, feats, t, params, hyper, cfg=cfg)
-        held = share <= LOST_MATCHED
+        held = share <= operator.LOST_MATCHED
         return jnp.where(held, guess(kf, t), pose), held
 
     return jax.lax.map(lambda a: one(*a), (images, frames))

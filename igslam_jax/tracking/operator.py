@@ -243,6 +243,9 @@ def matchable(kind: str, feats: FrameFeatures) -> jax.Array:
     return matcher.texture_weight(feats.fmap)
 
 
+LOST_MATCHED = 0.25  # `matched_share` below which a frame or keyframe counts as unmatched
+
+
 def matched_share(
     weight: jax.Array, matchable: jax.Array, coords: jax.Array, used: jax.Array
 ) -> jax.Array:

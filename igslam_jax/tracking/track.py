@@ -12,7 +12,7 @@ Bad input never crashes and never leaves NaN in the state:
   (`skipped`); a frame identical to the previous one is counted in `duplicate` (and is no
   keyframe: its flow is 0);
 * a new keyframe whose frontend step ends with non-finite poses, or with even its best edge
-  matching under `LOST_MATCHED` of what its in-view pixels could match, is rolled back
+  matching under `operator.LOST_MATCHED` of what its in-view pixels could match, is rolled back
   (`tracking_lost`) and tracking continues from the previous keyframes.
 
 `track_sequence` runs the final global BA through the same compiled step (`FINAL_BA`: no
@@ -44,7 +44,6 @@ from igslam_jax.tracking.state import TrackerState, init_keyframes, to_uint8
 BLANK_STD = 1e-3  # image standard deviation below which a frame is blank
 DUPLICATE_TOL = 1e-6  # max |Δ| to the previous frame below which it is a duplicate
 FALLBACK_SHARE = 0.5  # share of motion_thresh the previous frame must have moved (fallback)
-LOST_MATCHED = 0.25  # matched share of the new keyframe's best edge below which it is lost
 
 COUNTERS = (
     "frames", "keyframes_added", "removed", "skipped", "duplicate", "tracking_lost",
@@ -225,7 +224,7 @@ def track_step(
         )
         ok = _finite(new) & (
             ~new.initialized
-            | (_new_kf_matched(new, operator.matchable(kind, new_feats)) > LOST_MATCHED)
+            | (_new_kf_matched(new, operator.matchable(kind, new_feats)) > operator.LOST_MATCHED)
             | ~st.initialized
         )
         new = _select(ok, new, st_before)

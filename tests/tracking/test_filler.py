@@ -90,7 +90,7 @@ def test_fill_frame_refines_interpolated_pose():
     # Measured: 9.1 cm interpolation error -> 4.4 cm. BA on ground-truth targets from the same
     # start reaches 1e-6 m, so the remainder is the matcher's outliers (p90 0.27 grid px).
     assert err < 0.6 * err0 and err < 0.06, (err, err0)
-    assert float(share) > filler.LOST_MATCHED, float(share)
+    assert float(share) > operator.LOST_MATCHED, float(share)
 
     # the whole trajectory: keyframes keep their buffer pose exactly, only the other frames are
     # read again, and each gets fill_frame's pose
@@ -115,7 +115,7 @@ def test_fill_frame_refines_interpolated_pose():
     # Measured: matched share 0.04; refined anyway, its centre lands 74 cm off (the guess: 9 cm)
     upside_down = operator.encode(kind, None, jnp.asarray(ds[t].image[::-1, ::-1]))
     moved, share = filler.fill_frame(kf, upside_down, jnp.asarray(t), None, hyper, cfg=cfg)
-    assert float(share) <= filler.LOST_MATCHED, float(share)
+    assert float(share) <= operator.LOST_MATCHED, float(share)
     images = jnp.asarray(onp.stack([ds[t].image[::-1, ::-1], ds[t].image]))
     kept, held = filler.fill_chunk(kf, images, jnp.asarray([t, t]), None, hyper, cfg=cfg)
     assert held.tolist() == [True, False]
