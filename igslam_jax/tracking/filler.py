@@ -8,10 +8,10 @@ after t; k0 when t is past the last keyframe):
 2. edges k0 → t and k1 → t with the keyframes' depths, the frame's own features;
 3. `filler_iters` operator steps, each followed by `ba_iters` motion-only GN iterations on the
    frame's pose alone (keyframes fixed);
-4. if the frame's edges then match under `operator.LOST_MATCHED` of what they could
-   (`operator.matched_share`; the camera turned to where the keyframes see nothing, or the frame
-   is blurred or blank), the frame keeps the step-1 guess and is counted as held: a pose fitted
-   to unmatched flow can land anywhere.
+4. if even the frame's best edge then matches under `operator.LOST_MATCHED` of what it could
+   (`operator.best_matched_share`, as a new keyframe's lost test; the camera turned to where the
+   keyframes see nothing, or the frame is blurred or blank), the frame keeps the step-1 guess
+   and is counted as held: a pose fitted to unmatched flow can land anywhere.
 
 Frames are processed in chunks of `CHUNK` (one compiled program for every chunk; the last chunk
 is padded). Keyframes keep their buffer pose. Host side: `fill_trajectory` reads the
@@ -88,7 +88,7 @@ def fill_frame(
     cfg: SlamConfig,
 ) -> tuple[jax.Array, jax.Array]:
     """World→camera pose (7,) of frame t with features `feats` (no leading axis), refined from
-    the guess, and the matched share () of its edges at that pose."""
+    the guess, and the best matched share () of its edges at that pose."""
     tc = cfg.tracking
     k0, k1, _ = bracket(kf, t)
     pose0 = guess(kf, t)
@@ -128,7 +128,7 @@ def fill_frame(
     coords = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
     sources = jax.tree_util.tree_map(lambda x: x[:2], three)  # the two keyframes
     matchable = jax.vmap(lambda f: operator.matchable(tc.update_operator, f))(sources)
-    share = operator.matched_share(weight, matchable, coords, valid)
+    share = operator.best_matched_share(weight, matchable, coords, valid)
     pose = poses[2]
     return jnp.where(jnp.all(jnp.isfinite(pose)), pose, pose0), share
 

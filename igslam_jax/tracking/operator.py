@@ -243,16 +243,20 @@ def matchable(kind: str, feats: FrameFeatures) -> jax.Array:
     return matcher.texture_weight(feats.fmap)
 
 
-LOST_MATCHED = 0.25  # `matched_share` below which a frame or keyframe counts as unmatched
+LOST_MATCHED = 0.25  # `best_matched_share` below which a frame or keyframe is unmatched
 
 
-def matched_share(
+def best_matched_share(
     weight: jax.Array, matchable: jax.Array, coords: jax.Array, used: jax.Array
 ) -> jax.Array:
-    """Matched share of a set of edges: the sum of their weights over the sum of what exact
-    matches could get, both over the pixels that the current estimate puts inside the target
-    frame (so the share is at most 1). A wrong pose or depth makes the matcher fail on pixels
-    that should match, so the share drops; a small overlap alone does not.
+    """The best matched share among a set of edges. An edge's share is the sum of its weights
+    over the sum of what exact matches could get, both over the pixels that the current estimate
+    puts inside the target frame (so it is at most 1).
+
+    The best edge, not all of them pooled: a wrong pose or depth makes every edge fail, the one
+    to the nearest keyframe included, while edges to far keyframes can fail with a right
+    estimate (motion beyond the matcher's reach, occlusion) and would pull a well-matched frame
+    under the threshold; a small overlap alone does not lower a share.
 
     Args:
         weight: (E, h, w, 2) the edges' confidence weights.
@@ -266,11 +270,11 @@ def matched_share(
     """
     h, w = coords.shape[1:3]
     x, y = coords[..., 0], coords[..., 1]
-    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
-    mask = used[:, None, None] & inside  # the matcher may also weight a pixel just outside
-    got = jnp.sum(jnp.where(mask, weight[..., 0], 0.0))
-    could = jnp.sum(jnp.where(mask, matchable[..., 0], 0.0))
-    return got / jnp.maximum(could, 1e-9)
+    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)  # the matcher may also
+    # weight a pixel just outside; only in-view pixels count
+    got = jnp.sum(jnp.where(inside, weight[..., 0], 0.0), axis=(1, 2))
+    could = jnp.sum(jnp.where(inside, matchable[..., 0], 0.0), axis=(1, 2))
+    return jnp.max(jnp.where(used, got / jnp.maximum(could, 1e-9), 0.0))
 
 
 UPSAMPLERS = ("confidence", "guided", "bilinear")

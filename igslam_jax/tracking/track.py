@@ -91,13 +91,8 @@ def _bump(metrics: dict, **inc) -> dict:
 
 
 def _new_kf_matched(state: TrackerState, matchable: jax.Array) -> jax.Array:
-    """The best `operator.matched_share` among the edges out of the newest keyframe after its
-    frontend step (0 without edges).
-
-    The best edge, not all of them together: a wrong pose or depth makes every edge fail,
-    the one to the nearest keyframe included, while edges to older keyframes can fail with a
-    right estimate (motion beyond the matcher's reach, occlusion), and through a fast turn
-    they would pull a well-matched keyframe under the threshold.
+    """`operator.best_matched_share` of the edges out of the newest keyframe after its frontend
+    step.
 
     Args:
         state: tracker state after the frontend step.
@@ -106,10 +101,7 @@ def _new_kf_matched(state: TrackerState, matchable: jax.Array) -> jax.Array:
     e, kf = state.edges, state.kf
     coords = projective.reproject(kf.poses, kf.disps, kf.intrinsics, e.ii, e.jj).coords
     used = e.valid & (e.ii == kf.count - 1)
-    share = jax.vmap(
-        lambda w, c, u: operator.matched_share(w[None], matchable[None], c[None], u[None])
-    )(e.weight, coords, used)
-    return jnp.max(jnp.where(used, share, 0.0))
+    return operator.best_matched_share(e.weight, matchable[None], coords, used)
 
 
 def _finite(state: TrackerState) -> jax.Array:
