@@ -200,31 +200,43 @@ def robust_weight(delta: jax.Array, weight: jax.Array, k: float) -> jax.Array:
     return (1.0 / (1.0 + (norm / c) ** 2))[..., None]
 
 
-def motion_flow(kind: str, params: Any, feat_kf: FrameFeatures, feat_new: FrameFeatures):
-    """Flow from the last keyframe to a new frame from zero motion (the motion filter).
+def motion_flow(
+    kind: str,
+    params: Any,
+    feat_kf: FrameFeatures,
+    feat_new: FrameFeatures,
+    start: jax.Array | None = None,
+):
+    """Flow from the last keyframe to a new frame (the motion filter), from zero motion or from
+    a predicted reprojection.
 
     Args:
         kind: static operator name.
         params: droid parameters (None for the matcher).
         feat_kf, feat_new: `FrameFeatures` of the last keyframe and the new frame (no batch axis).
+        start: (h, w, 2) grid px, where each keyframe pixel is expected in the new frame
+            (default: where it is in the keyframe, zero motion).
 
     Returns:
-        delta (h, w, 2) grid px, weight (h, w, 2), and `matchable` (h, w, 2): the weight an
-        exact match of each keyframe pixel would get (the matcher's texture factor; ones for
-        droid, whose weights are learned), the yardstick of how much of the keyframe matched.
+        delta (h, w, 2) grid px (the match is `start + delta`), weight (h, w, 2), and
+        `matchable` (h, w, 2): the weight an exact match of each keyframe pixel would get (the
+        matcher's texture factor; ones for droid, whose weights are learned), the yardstick of
+        how much of the keyframe matched.
     """
     h, w = feat_kf.net.shape[:2]
     grid = pixel_grid(h, w)[None]
+    coords = grid if start is None else start[None]
     one = jnp.ones((1,), bool)
     zero = jnp.zeros((1,), jnp.int32)
     add = lambda t: jax.tree_util.tree_map(lambda x: x[None], t)  # noqa: E731
     if kind == "droid":
-        cr = corr.corr_lookup(corr.corr_pyramid(feat_kf.fmap[None], feat_new.fmap[None]), grid)
+        cr = corr.corr_lookup(corr.corr_pyramid(feat_kf.fmap[None], feat_new.fmap[None]), coords)
+        motion = network.motion_features(grid, coords, coords)
         _, delta, weight, _, _ = network.apply_update(
-            params, feat_kf.net[None], feat_kf.inp[None], cr, jnp.zeros((1, h, w, 4)), zero, one, 1
+            params, feat_kf.net[None], feat_kf.inp[None], cr, motion, zero, one, 1
         )
         return delta[0], weight[0], matchable(kind, feat_kf)
-    delta, weight = matcher.matcher_update(add(feat_kf.fmap), add(feat_new.fmap), grid, one)
+    delta, weight = matcher.matcher_update(add(feat_kf.fmap), add(feat_new.fmap), coords, one)
     return delta[0], weight[0], matchable(kind, feat_kf)
 
 

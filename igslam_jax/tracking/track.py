@@ -1,7 +1,8 @@
 """The per-frame tracking step (pure, jitted once per run) and the host loop over a dataset.
 
 `track_step(state, image, tstamp, params, hyper, *, cfg)` does, inside one program:
-image checks → operator features → motion filter → (keyframe?) insertion → warmup
+image checks → operator features → motion filter (from zero motion, then from the
+constant-velocity prediction for a frame it could not match) → (keyframe?) insertion → warmup
 initialisation or the per-keyframe frontend step → global BA every `global_every` keyframes once
 `count > frontend_window` (`lax.cond`). Keyframe insertion, removal, edge changes and global BA
 change no shape, so `jax.jit(track_step)` compiles once (`track_sequence` checks it).
@@ -44,6 +45,7 @@ from igslam_jax.tracking.state import TrackerState, init_keyframes, to_uint8
 BLANK_STD = 1e-3  # image standard deviation below which a frame is blank
 DUPLICATE_TOL = 1e-6  # max |Δ| to the previous frame below which it is a duplicate
 FALLBACK_SHARE = 0.5  # share of motion_thresh the previous frame must have moved (fallback)
+OUT_OF_VIEW = -1e3  # predicted grid position of a keyframe pixel behind the new camera
 
 COUNTERS = (
     "frames", "keyframes_added", "removed", "skipped", "duplicate", "tracking_lost",
@@ -104,6 +106,45 @@ def _new_kf_matched(state: TrackerState, matchable: jax.Array) -> jax.Array:
     return operator.best_matched_share(e.weight, matchable[None], coords, used)
 
 
+def _decide(
+    state: TrackerState,
+    feats: operator.FrameFeatures,
+    params: Any,
+    hyper: Hyper,
+    image_ok: jax.Array,
+    retry_ok: jax.Array,
+    *,
+    kind: str,
+) -> motion_filter.MotionDecision:
+    """The motion filter of a frame against the newest keyframe of `state`.
+
+    A frame the filter cannot match from zero motion (fast motion: the keyframe's content moved
+    beyond the matcher's reach or partly out of view) is tried again from where the keyframe's
+    pixels land at the frame's constant-velocity pose (`filler.guess`), once the keyframes have
+    poses and depth to predict with (and when `retry_ok`).
+
+    Args:
+        state: tracker state; the frame's index is `state.frames`.
+        feats: the frame's `FrameFeatures`.
+        image_ok, retry_ok: () bool.
+    """
+    kf = state.kf
+    last = jnp.maximum(kf.count - 1, 0)
+    feat_kf = jax.tree_util.tree_map(lambda x: x[last], kf.features)
+    thresh = hyper.motion_thresh
+    dec = motion_filter.motion_filter(kind, params, feat_kf, feats, thresh, image_ok)
+
+    def predicted() -> motion_filter.MotionDecision:
+        pair = jnp.stack([kf.poses[last], filler.guess(kf, state.frames)])
+        disps = jnp.stack([kf.disps[last]] * 2)
+        i, j = jnp.zeros((1,), jnp.int32), jnp.ones((1,), jnp.int32)
+        proj = projective.reproject(pair, disps, kf.intrinsics, i, j)
+        start = jnp.where(proj.valid[0, ..., None] > 0.5, proj.coords[0], OUT_OF_VIEW)
+        return motion_filter.motion_filter(kind, params, feat_kf, feats, thresh, image_ok, start)
+
+    return jax.lax.cond(dec.skipped & state.initialized & retry_ok, predicted, lambda: dec)
+
+
 def _finite(state: TrackerState) -> jax.Array:
     kf = state.kf
     return jnp.all(jnp.isfinite(kf.poses)) & jnp.all(jnp.isfinite(kf.disps))
@@ -154,8 +195,8 @@ def track_step(
 
     count = state.kf.count
     last = jnp.maximum(count - 1, 0)
-    feat_kf = jax.tree_util.tree_map(lambda x: x[last], state.kf.features)
-    dec = motion_filter.motion_filter(kind, params, feat_kf, feats, hyper.motion_thresh, image_ok)
+    retry_ok = image_ok & ~duplicate
+    dec = _decide(state, feats, params, hyper, image_ok, retry_ok, kind=kind)
     first = (count == 0) & image_ok
     # Keyframe of last resort: a frame that moved too far to match the last keyframe (fast
     # motion, a blur) while the previous frame still matched it and had moved on: the previous
@@ -165,17 +206,6 @@ def track_step(
         (count > 0) & dec.skipped & image_ok & ~duplicate
         & (state.last_flow >= FALLBACK_SHARE * hyper.motion_thresh)
     )  # fmt: skip
-    # The current frame was measured against the old keyframe only: measure it against the
-    # fallback keyframe too, so that the next frame can fall back on it in turn (through a
-    # fast turn every frame becomes a keyframe this way, instead of every later frame being
-    # skipped against a keyframe that the camera has left behind).
-    dec_next = jax.lax.cond(
-        fallback,
-        lambda: motion_filter.motion_filter(
-            kind, params, state.last_features, feats, hyper.motion_thresh, image_ok
-        ),
-        lambda: dec,
-    )
     want = first | ((count > 0) & dec.is_keyframe) | fallback
     room = count < kf_max
     insert = want & room & ~no_frame
@@ -224,6 +254,17 @@ def track_step(
 
     st_before = state
     state, lost = jax.lax.cond(insert, add_keyframe, lambda s: (s, jnp.zeros((), bool)), state)
+    # The current frame was measured against the old keyframe only: measure it against the
+    # fallback keyframe too, so that the next frame can fall back on it in turn (through a
+    # fast turn every frame becomes a keyframe this way, instead of every later frame being
+    # skipped against a keyframe that the camera has left behind).
+    bridged = insert & fallback & ~lost
+    dec_next = jax.lax.cond(
+        bridged,
+        lambda s: _decide(s, feats, params, hyper, image_ok, retry_ok, kind=kind),
+        lambda s: dec,
+        state,
+    )
 
     def run_global(s):
         s = backend.global_ba(s, params, hyper, cfg=cfg)
@@ -260,7 +301,7 @@ def track_step(
         last_flow=jnp.where(
             no_frame,
             state.last_flow,
-            jnp.where(insert & fallback & ~lost, dec_next.flow, jnp.where(insert, 0.0, dec.flow)),
+            jnp.where(bridged, dec_next.flow, jnp.where(insert, 0.0, dec.flow)),
         ),
     )
     out = dict(

@@ -50,6 +50,24 @@ _decide = jax.jit(
     lambda a, b, thresh: motion_filter.motion_filter("matcher", None, a, b, thresh, True)
 )
 _flow = jax.jit(lambda a, b: operator.motion_flow("matcher", None, a, b))
+_decide_from = jax.jit(
+    lambda a, b, thresh, start: motion_filter.motion_filter(
+        "matcher", None, a, b, thresh, True, start
+    )
+)
+_flow_from = jax.jit(lambda a, b, start: operator.motion_flow("matcher", None, a, b, start))
+
+
+def _gt_grid_coords(depth0, c2w0, c2w1, intr) -> onp.ndarray:
+    """(h, w, 2) grid px where each grid pixel of view 0 lands in view 1 (numpy)."""
+    fx, fy, cx, cy = intr
+    H, W = depth0.shape
+    v, u = onp.meshgrid(onp.arange(H // 8) * 8.0, onp.arange(W // 8) * 8.0, indexing="ij")
+    z = depth0[v.astype(int), u.astype(int)]
+    pts = onp.stack([(u - cx) / fx * z, (v - cy) / fy * z, z], -1)
+    rel = onp.linalg.inv(c2w1) @ c2w0
+    q = pts @ rel[:3, :3].T + rel[:3, 3]
+    return onp.stack([fx * q[..., 0] / q[..., 2] + cx, fy * q[..., 1] / q[..., 2] + cy], -1) / 8
 
 
 def _views(size, poses):
@@ -119,3 +137,29 @@ def test_unrelated_view_is_skipped():
     dec, _ = _check(intr, views, poses, 1)
     assert bool(dec.skipped) and not bool(dec.is_keyframe)
     assert float(dec.flow) == 0.0
+
+
+def test_fast_turn_is_matched_from_the_predicted_motion():
+    """A 22° turn with 25 cm sideways in one step at 160 × 120: from zero motion the frame is out
+    of the matcher's reach (and a third of the keyframe leaves the view), so it is skipped.
+    Started from a prediction one grid pixel off the true reprojection (a constant-velocity
+    guess), it is trusted, counted over the pixels still in view, and its flow is the
+    ground-truth flow."""
+    c2w0 = scene_from_seed(0).rig.poses(onp.zeros(1))[0]
+    poses = [c2w0, _moved(c2w0, 0.05, 22.0, 0.25)]
+    intr, views = _views((160, 120), poses)
+    (rgb0, depth0), (rgb1, _) = views
+    f0, f1 = _encode(jnp.asarray(rgb0)), _encode(jnp.asarray(rgb1))
+    assert bool(_decide(f0, f1, OFFICIAL_THRESH).skipped)
+    true = _gt_grid_coords(depth0, *poses, intr)
+    start = jnp.asarray(true + onp.array([1.0, -0.5]), jnp.float32)
+    dec = _decide_from(f0, f1, OFFICIAL_THRESH, start)
+    assert not bool(dec.skipped) and bool(dec.is_keyframe)
+    delta, weight, _ = _flow_from(f0, f1, start)
+    w = onp.asarray(weight)[..., 0]
+    err = onp.linalg.norm(onp.asarray(start + delta) - true, axis=-1)
+    assert onp.sum(w * err) / onp.sum(w) < 0.3  # grid px: the match is the true one
+    seen = (true[..., 0] >= 0) & (true[..., 0] <= 19) & (true[..., 1] >= 0) & (true[..., 1] <= 14)
+    assert 0.3 < seen.mean() < 0.9  # the premise: part of the keyframe left the view
+    gt = _gt_official_flow(depth0, *poses, intr, w * seen)
+    assert float(dec.flow) == pytest.approx(gt, rel=0.1)

@@ -114,57 +114,69 @@ def test_previous_frame_becomes_keyframe_when_the_current_one_cannot_be_matched(
     onp.testing.assert_array_equal(kf.images[1], onp.asarray(track.to_uint8(img1)))
 
 
-def _rolling_views(degrees: float, n: int, height: int = 48, width: int = 64) -> list:
-    """Centre crops of one smooth random texture, each rolled `degrees` further about the
-    optical axis than the one before."""
+def _rolling_views(angles, height: int = 48, width: int = 64) -> list:
+    """Centre crops of one smooth random texture, rolled about the optical axis by each of
+    `angles` (degrees)."""
     rng = onp.random.default_rng(3)
     big = cv2.GaussianBlur(rng.random((160, 160, 3)).astype(onp.float32), (0, 0), 1.5)
     big = (big - big.min()) / (big.max() - big.min())
     y0, x0 = 80 - height // 2, 80 - width // 2
     views = []
-    for k in range(n):
-        roll = cv2.getRotationMatrix2D((79.5, 79.5), k * degrees, 1.0)
+    for angle in angles:
+        roll = cv2.getRotationMatrix2D((79.5, 79.5), angle, 1.0)
         view = cv2.warpAffine(big, roll, (160, 160), flags=cv2.INTER_LINEAR)
         views.append(onp.ascontiguousarray(view[y0 : y0 + height, x0 : x0 + width]))
     return views
 
 
+def _roll_hyper(cfg, views, **kw):
+    """Knobs with a motion threshold that no frame passes (1.5 times a 9-degree roll)."""
+    feats = [track.operator.encode("matcher", None, im) for im in views[:2]]
+    near = track.motion_filter.motion_filter("matcher", None, *feats, 1e9, True)
+    return cfg.hyper.to_hyper(motion_thresh=1.5 * float(near.flow), **kw)
+
+
 def test_fallback_keyframes_chain_through_a_fast_roll(run):
-    """A roll of 9 degrees per frame: each frame matches the one before it, none matches the
-    frame two back. The keyframe must follow the roll frame by frame through fallbacks;
-    before, the first fallback keyframe was never left again and every later frame was
-    skipped against it."""
+    """A roll of 9 degrees per frame: each frame matches the one before it from zero motion,
+    none matches the frame two back. Until initialisation the keyframe must follow the roll
+    frame by frame through fallbacks (before, the first fallback keyframe was never left again
+    and every later frame was skipped against it). Once the keyframes have poses, frame 5,
+    two rolls from the last keyframe, is matched from its constant-velocity prediction and
+    becomes a keyframe itself."""
     step = run[0]
     cfg = load_config(None, OVERRIDES)
-    views = _rolling_views(9.0, 6)
+    views = _rolling_views([9.0 * k for k in range(6)])
     feats = [track.operator.encode("matcher", None, im) for im in views]
     near = track.motion_filter.motion_filter("matcher", None, feats[0], feats[1], 1e9, True)
     far = track.motion_filter.motion_filter("matcher", None, feats[0], feats[2], 1e9, True)
     assert not bool(near.skipped) and bool(far.skipped)  # the premise of the test
-    hyper = cfg.hyper.to_hyper(motion_thresh=1.5 * float(near.flow))  # no frame is a keyframe
+    hyper = _roll_hyper(cfg, views)
     state = track.init_tracker(cfg)
+    outs = []
     for t, img in enumerate(views):
-        state, _ = step(state, img, onp.float32(t / 6.0), None, hyper)
+        state, out = step(state, img, onp.float32(t / 6.0), None, hyper)
+        outs.append(jax.device_get(out))
     kf = jax.device_get(state.kf)
-    onp.testing.assert_array_equal(kf.frame[: int(kf.count)], [0, 1, 2, 3, 4])
+    onp.testing.assert_array_equal(kf.frame[: int(kf.count)], [0, 1, 2, 3, 5])
+    assert not bool(outs[5]["skipped"]) and bool(outs[5]["is_keyframe"])
 
 
 def test_fallback_keyframes_survive_the_redundancy_test(run):
-    """The same roll over more frames, with a keyframe threshold that calls every keyframe
-    redundant: after initialisation each new fallback keyframe would remove the one it bridges
-    from, and then match only the keyframe two rolls back, so tracking was lost and every later
-    frame skipped. A fallback keyframe skips the redundancy test, and the chain goes on."""
+    """The roll speeds up from 9 to 18 degrees per frame after initialisation, with a keyframe
+    threshold that calls every keyframe redundant. No frame matches the last keyframe, from
+    zero motion or from its constant-velocity prediction, so each previous frame becomes a
+    fallback keyframe, and the current frame matches it only from the prediction. A fallback
+    keyframe skips the redundancy test: otherwise it would remove the keyframe it bridges from
+    and match only the keyframe two rolls back, and tracking would be lost."""
     step = run[0]
     cfg = load_config(None, OVERRIDES)
-    views = _rolling_views(9.0, 9)
-    feats = [track.operator.encode("matcher", None, im) for im in views[:2]]
-    near = track.motion_filter.motion_filter("matcher", None, *feats, 1e9, True)
-    hyper = cfg.hyper.to_hyper(motion_thresh=1.5 * float(near.flow), keyframe_thresh=1e6)
+    views = _rolling_views([0, 9, 18, 27, 36, 54, 72, 90])
+    hyper = _roll_hyper(cfg, views, keyframe_thresh=1e6)
     state = track.init_tracker(cfg)
     for t, img in enumerate(views):
         state, _ = step(state, img, onp.float32(t / 6.0), None, hyper)
     kf, m = jax.device_get((state.kf, state.metrics))
-    onp.testing.assert_array_equal(kf.frame[: int(kf.count)], range(8))
+    onp.testing.assert_array_equal(kf.frame[: int(kf.count)], range(7))
     assert int(m["tracking_lost"]) == 0 and int(m["removed"]) == 0
 
 
