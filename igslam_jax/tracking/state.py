@@ -72,6 +72,9 @@ class TrackerState:
         last_flow: () float32 its motion-filter flow against the last keyframe when it was
             trusted and did not become a keyframe (against the fallback keyframe, the frame
             before it, when that was inserted in its step), else 0.
+        last_skipped: () bool, it was a valid image that became no keyframe and could not be
+            matched to the last keyframe (to the fallback keyframe, when that was inserted in
+            its step).
         initialized: () bool, the warmup initialisation has run.
         frames: () int32 frames seen.
         last_global: () int32 keyframe count at the last global BA.
@@ -85,6 +88,7 @@ class TrackerState:
     last_features: Any
     last_tstamp: jax.Array
     last_flow: jax.Array
+    last_skipped: jax.Array
     initialized: jax.Array
     frames: jax.Array
     last_global: jax.Array

@@ -9,11 +9,13 @@ change no shape, so `jax.jit(track_step)` compiles once (`track_sequence` checks
 
 Bad input never crashes and never leaves NaN in the state:
 * a non-finite or blank image, or a frame the operator cannot match to the last keyframe
-  (matched share below `motion_filter.MIN_MATCHED`, e.g. a sudden jump), is skipped
-  (`skipped`); a frame identical to the previous one is counted in `duplicate` (and is no
-  keyframe: its flow is 0);
+  from zero motion nor from its constant-velocity prediction (matched share below
+  `motion_filter.MIN_MATCHED`, e.g. a sudden jump), is skipped (`skipped`; the previous frame
+  may then become a fallback keyframe); a frame identical to the previous one is counted in
+  `duplicate` (and is no keyframe: its flow is 0);
 * a new keyframe whose frontend step ends with non-finite poses, or with even its best edge
-  matching under `operator.LOST_MATCHED` of what its in-view pixels could match, is rolled back
+  matching under `operator.LOST_MATCHED` of what its in-view pixels could match (under
+  `motion_filter.MIN_MATCHED` for a frame that nothing had matched before), is rolled back
   (`tracking_lost`) and tracking continues from the previous keyframes.
 
 `track_sequence` runs the final global BA through the same compiled step (`FINAL_BA`: no
@@ -81,6 +83,7 @@ def init_tracker(cfg: SlamConfig, params: Any = None) -> TrackerState:
         last_features=feats,
         last_tstamp=jnp.zeros((), jnp.float32),
         last_flow=jnp.zeros((), jnp.float32),
+        last_skipped=jnp.zeros((), bool),
         initialized=jnp.zeros((), bool),
         frames=jnp.zeros((), jnp.int32),
         last_global=jnp.zeros((), jnp.int32),
@@ -201,10 +204,16 @@ def track_step(
     # Keyframe of last resort: a frame that moved too far to match the last keyframe (fast
     # motion, a blur) while the previous frame still matched it and had moved on: the previous
     # frame becomes the keyframe, so that the next frames are matched against a closer one
-    # instead of being skipped until the camera comes back.
+    # instead of being skipped until the camera comes back. Once tracking is initialised, a
+    # previous frame that could not be matched either (the chain of keyframes broke) is tried
+    # too (`rescue`): the frontend starts it at its motion-only pose, and rolls it back
+    # (`tracking_lost`) unless its best edge matches as well as a trusted frame's must
+    # (`motion_filter.MIN_MATCHED`); so every frame after a break is a new attempt to get back
+    # in, and each failed one is counted.
+    rescue = state.initialized & state.last_skipped
     fallback = (
         (count > 0) & dec.skipped & image_ok & ~duplicate
-        & (state.last_flow >= FALLBACK_SHARE * hyper.motion_thresh)
+        & ((state.last_flow >= FALLBACK_SHARE * hyper.motion_thresh) | rescue)
     )  # fmt: skip
     want = first | ((count > 0) & dec.is_keyframe) | fallback
     room = count < kf_max
@@ -244,9 +253,10 @@ def track_step(
             lambda s: s,
             st,
         )
+        need = jnp.where(fallback & rescue, motion_filter.MIN_MATCHED, operator.LOST_MATCHED)
         ok = _finite(new) & (
             ~new.initialized
-            | (_new_kf_matched(new, operator.matchable(kind, new_feats)) > operator.LOST_MATCHED)
+            | (_new_kf_matched(new, operator.matchable(kind, new_feats)) > need)
             | ~st.initialized
         )
         new = _select(ok, new, st_before)
@@ -302,6 +312,11 @@ def track_step(
             no_frame,
             state.last_flow,
             jnp.where(bridged, dec_next.flow, jnp.where(insert, 0.0, dec.flow)),
+        ),
+        last_skipped=jnp.where(
+            no_frame,
+            state.last_skipped,
+            jnp.where(bridged, dec_next.skipped, dec.skipped & image_ok & ~(insert & ~lost)),
         ),
     )
     out = dict(

@@ -25,6 +25,7 @@ def test_remove_keyframe_moves_newest_and_remaps_edges():
         last_features=jax.tree_util.tree_map(lambda x: x[0], kf.features),
         last_tstamp=jnp.zeros(()),
         last_flow=jnp.zeros(()),
+        last_skipped=jnp.zeros((), bool),
         initialized=jnp.ones((), bool),
         frames=jnp.asarray(18),
         last_global=jnp.asarray(0),

@@ -81,10 +81,10 @@ def test_bad_input_is_reported_and_tracking_continues(run):
     assert int(m["duplicate"]) == 1
     assert bool(outs[19]["skipped"]) and not bool(outs[19]["is_keyframe"])  # blank frame
     assert int(m["skipped"]) + int(m["tracking_lost"]) >= 2  # blank + at least one jump
-    # tracking continues: the normal frame after the jump is trusted again and becomes a
-    # keyframe unless the (tiny) buffer is full
-    assert not bool(outs[22]["skipped"])
-    assert any(bool(o["is_keyframe"]) for o in outs[22:]) or int(m["kf_overflow"]) > 0
+    # tracking continues: after the jump back (frames 20 and 21) a frame is a keyframe again
+    # within two frames unless the (tiny) buffer is full, and the frames after it are matched
+    assert any(bool(o["is_keyframe"]) for o in outs[21:24]) or int(m["kf_overflow"]) > 0
+    assert not bool(outs[24]["skipped"])
     for o in outs:
         assert onp.all(onp.isfinite(o["pose"]))
 
@@ -114,10 +114,10 @@ def test_previous_frame_becomes_keyframe_when_the_current_one_cannot_be_matched(
     onp.testing.assert_array_equal(kf.images[1], onp.asarray(track.to_uint8(img1)))
 
 
-def _rolling_views(angles, height: int = 48, width: int = 64) -> list:
+def _rolling_views(angles, height: int = 48, width: int = 64, seed: int = 3) -> list:
     """Centre crops of one smooth random texture, rolled about the optical axis by each of
     `angles` (degrees)."""
-    rng = onp.random.default_rng(3)
+    rng = onp.random.default_rng(seed)
     big = cv2.GaussianBlur(rng.random((160, 160, 3)).astype(onp.float32), (0, 0), 1.5)
     big = (big - big.min()) / (big.max() - big.min())
     y0, x0 = 80 - height // 2, 80 - width // 2
@@ -136,6 +136,17 @@ def _roll_hyper(cfg, views, **kw):
     return cfg.hyper.to_hyper(motion_thresh=1.5 * float(near.flow), **kw)
 
 
+def _track_views(step, cfg, views, hyper):
+    """Track `views` from a fresh state; returns the final state and every frame's output."""
+    state = track.init_tracker(cfg)
+    outs = []
+    for t, img in enumerate(views):
+        state, out = step(state, img, onp.float32(t / 6.0), None, hyper)
+        outs.append(jax.device_get(out))
+        chex.assert_tree_all_finite((state.kf.poses, state.kf.disps))
+    return state, outs
+
+
 def test_fallback_keyframes_chain_through_a_fast_roll(run):
     """A roll of 9 degrees per frame: each frame matches the one before it from zero motion,
     none matches the frame two back. Until initialisation the keyframe must follow the roll
@@ -151,11 +162,7 @@ def test_fallback_keyframes_chain_through_a_fast_roll(run):
     far = track.motion_filter.motion_filter("matcher", None, feats[0], feats[2], 1e9, True)
     assert not bool(near.skipped) and bool(far.skipped)  # the premise of the test
     hyper = _roll_hyper(cfg, views)
-    state = track.init_tracker(cfg)
-    outs = []
-    for t, img in enumerate(views):
-        state, out = step(state, img, onp.float32(t / 6.0), None, hyper)
-        outs.append(jax.device_get(out))
+    state, outs = _track_views(step, cfg, views, hyper)
     kf = jax.device_get(state.kf)
     onp.testing.assert_array_equal(kf.frame[: int(kf.count)], [0, 1, 2, 3, 5])
     assert not bool(outs[5]["skipped"]) and bool(outs[5]["is_keyframe"])
@@ -172,12 +179,30 @@ def test_fallback_keyframes_survive_the_redundancy_test(run):
     cfg = load_config(None, OVERRIDES)
     views = _rolling_views([0, 9, 18, 27, 36, 54, 72, 90])
     hyper = _roll_hyper(cfg, views, keyframe_thresh=1e6)
-    state = track.init_tracker(cfg)
-    for t, img in enumerate(views):
-        state, _ = step(state, img, onp.float32(t / 6.0), None, hyper)
+    state, _ = _track_views(step, cfg, views, hyper)
     kf, m = jax.device_get((state.kf, state.metrics))
     onp.testing.assert_array_equal(kf.frame[: int(kf.count)], range(7))
     assert int(m["tracking_lost"]) == 0 and int(m["removed"]) == 0
+
+
+def test_frames_after_a_break_are_tried_and_counted_as_lost(run):
+    """After initialisation the view cuts to three frames of an unrelated texture, then the
+    roll resumes. The first unrelated frame makes the previous frame a fallback keyframe; each
+    later one makes the unrelated frame before it a candidate keyframe, which the frontend
+    cannot match and rolls back: two `tracking_lost`, the keyframes unchanged, and tracking
+    goes on when the roll resumes. Before, a frame after a break was never tried again, and
+    nothing but `skipped` told of the break."""
+    step = run[0]
+    cfg = load_config(None, OVERRIDES)
+    views = _rolling_views([0, 9, 18, 27, 36])
+    views += _rolling_views([0, 30, 60], seed=11) + _rolling_views([45])
+    hyper = _roll_hyper(cfg, views)
+    state, outs = _track_views(step, cfg, views, hyper)
+    kf, m = jax.device_get((state.kf, state.metrics))
+    onp.testing.assert_array_equal(kf.frame[: int(kf.count)], [0, 1, 2, 3, 4])
+    assert [bool(o["lost"]) for o in outs] == [False] * 6 + [True, True, False]
+    assert int(m["tracking_lost"]) == 2
+    assert not bool(outs[8]["skipped"])
 
 
 def test_a_keyframe_is_lost_only_when_its_best_edge_fails():
