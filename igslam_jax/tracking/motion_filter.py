@@ -3,19 +3,20 @@
 The update operator runs once between the last keyframe and the new frame, from zero motion or
 from a predicted reprojection (`start`: `track.track_step` retries a frame it could not match
 from zero motion, starting where the keyframe's pixels land at the frame's constant-velocity
-pose, so that fast motion stays within the matcher's reach). The frame's flow is the confidence-weighted mean length of the predicted flow, in pixels of the
-official grid (`units.official_scale`); the frame becomes a keyframe when it exceeds
-`Hyper.motion_thresh`. Pixels the matcher could not follow (out of view, occluded, blurred)
-carry little weight, so they neither inflate nor dilute the flow.
+pose, so that fast motion stays within the matcher's reach). The frame's flow is the
+confidence-weighted mean length of the predicted flow, in pixels of the official grid
+(`units.official_scale`); the frame becomes a keyframe when it exceeds `Hyper.motion_thresh`.
+Pixels the matcher could not follow (out of view, occluded, blurred) carry little weight, so
+they neither inflate nor dilute the flow.
 
 A frame is trusted when enough of what the keyframe can match was matched: the sum of the
 weights over the sum of `matchable` (the weight an exact match would get, i.e. the keyframe's
-texture), at least `MIN_MATCHED`, over the keyframe pixels that the start puts inside the
-frame (all of them from zero motion; from a prediction, those the camera still sees). The ratio does not depend on how textured the scene is or on
-the working size, only on whether the new frame still shows the keyframe's content. An
-untrusted frame (unrelated view, severe blur, a jump beyond the matcher's range) is skipped.
-The decision is not differentiable (its outputs carry `stop_gradient`).
-"""
+texture), at least `MIN_MATCHED`, over the keyframe pixels that the start puts inside the frame
+(all of them from zero motion; from a prediction, those the camera still sees). The ratio does
+not depend on how textured the scene is or on the working size, only on whether the new frame
+still shows the keyframe's content. An untrusted frame (unrelated view, severe blur, a jump
+beyond the matcher's range) is skipped. The decision is not differentiable (its outputs carry
+`stop_gradient`)."""
 
 from __future__ import annotations
 
