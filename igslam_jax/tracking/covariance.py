@@ -44,17 +44,25 @@ class Covariance:
     ok: jax.Array
 
 
-def covariance(problem: ba.Problem, ep: jax.Array = 0.0, *, max_degree: int = 8) -> Covariance:
+def covariance(
+    problem: ba.Problem,
+    ep: jax.Array = 0.0,
+    *,
+    max_degree: int = 8,
+    lin: ba.Linearization | None = None,
+) -> Covariance:
     """Marginal variances of a BA problem at its current estimate.
 
     Args:
         problem: the BA problem (shapes in `ba.Problem`); `fixed` poses are the gauge.
         ep: () pose prior added to the diagonal of A (0: the gauge is held by `fixed` only).
         max_degree: static, as in `ba.linearize`.
+        lin: `ba.linearize(problem, max_degree=max_degree)` when the caller already has it.
     """
     disps = problem.disps
     n, h, w = disps.shape
-    lin = ba.linearize(problem, max_degree=max_degree)
+    if lin is None:
+        lin = ba.linearize(problem, max_degree=max_degree)
     free = ~problem.fixed
     free6 = jnp.repeat(free, 6)
     S, _ = ba.reduced_system(lin, free)

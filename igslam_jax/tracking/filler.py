@@ -7,7 +7,8 @@ after t; k0 when t is past the last keyframe):
    or past the last keyframe by constant velocity (`extrapolate`);
 2. edges k0 → t and k1 → t with the keyframes' depths, the frame's own features;
 3. `filler_iters` operator steps, each followed by `ba_iters` motion-only GN iterations on the
-   frame's pose alone (keyframes fixed);
+   frame's pose alone (keyframes fixed), each residual weighted by how well the keyframe's
+   edges measured its depth (`depth_marginal_weight`);
 4. if even the frame's best edge then matches under `operator.LOST_MATCHED` of what it could
    (`operator.best_matched_share`, as a new keyframe's lost test; the camera turned to where the
    keyframes see nothing, or the frame is blurred or blank), the frame keeps the step-1 guess
@@ -78,6 +79,26 @@ def guess(kf: KeyframeBuffer, t: jax.Array) -> jax.Array:
     return jnp.where(k1 == k0, extrapolate(kf, k0, t), inside)
 
 
+def depth_marginal_weight(weight: jax.Array, jz: jax.Array, info: jax.Array) -> jax.Array:
+    """Confidence of a flow residual for a pose-only fit that holds uncertain source depths.
+
+    A source depth d known with information I (`KeyframeBuffer.disp_info`) moves its
+    reprojection by ∂x/∂d · δd with variance ‖∂x/∂d‖²/I, which adds to the flow's own variance
+    1/(0.001·w) (BA's weight scale): w' = w / (1 + 0.001·w·‖∂x/∂d‖²/I), isotropic, so on the
+    safe side across the epipolar line too. A depth no edge has measured (I = 0: say where the
+    keyframe's frontend edges left the view) then carries no weight, however well its pixel
+    matches: its guessed depth would pull the pose to a wrong minimum (on a 640×480 TUM
+    sequence: the rotation right and a few per cent of the translation).
+
+    Args:
+        weight: (E, h, w, 2) confidences in [0, 1].
+        jz: (E, h, w, 2) ∂x/∂d of each edge's source depth (`projective.reproject`).
+        info: (E, h, w) information of each edge's source depth.
+    """
+    spread = ba.WEIGHT_SCALE * weight * jnp.sum(jz**2, axis=-1, keepdims=True)
+    return weight / (1.0 + spread / jnp.maximum(info[..., None], 1e-12))
+
+
 def fill_frame(
     kf: KeyframeBuffer,
     feats: operator.FrameFeatures,
@@ -107,18 +128,20 @@ def fill_frame(
     net = three.net[ii]
     target = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
 
+    info = jnp.stack([kf.disp_info[k0], kf.disp_info[k1]])
+
     def body(carry, step):
         poses, net, target, _ = carry
-        coords1 = projective.reproject(poses, disps, kf.intrinsics, ii, jj).coords
+        rp = projective.reproject(poses, disps, kf.intrinsics, ii, jj, jacobians=True)
+        coords1 = rp.coords
         out = operator.update(
             tc.update_operator, params, three, net, ii, jj, coords1, target, valid,
             jnp.full(valid.shape, step == 0), forward_backward=tc.matcher_fb,
             robust_k=tc.robust_k,
         )  # fmt: skip
         target = coords1 + out.delta
-        problem = ba.Problem(
-            poses, disps, kf.intrinsics, ii, jj, target, out.weight, eta, valid, fixed
-        )
+        wgt = depth_marginal_weight(out.weight, rp.Jz, info)
+        problem = ba.Problem(poses, disps, kf.intrinsics, ii, jj, target, wgt, eta, valid, fixed)
         poses, _, _ = ba.ba(problem, hyper.ba_lm, hyper.ba_ep, iters=tc.ba_iters, motion_only=True)
         return (poses, out.net, target, out.weight), None
 

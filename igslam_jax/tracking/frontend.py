@@ -171,10 +171,15 @@ def update(
 
 
 def refresh_maps(state: TrackerState, upmask: jax.Array, *, cfg: SlamConfig) -> TrackerState:
-    """Depth covariance of the window after BA and upsampled disparity / variance.
+    """Depth information and covariance of the window after BA, and upsampled disparity /
+    variance.
 
-    The covariance uses the same edges, targets, weights and damping as the window BA; where the
-    reduced system does not factorise the previous covariance is kept.
+    Both use the same edges, targets, weights and damping as the window BA. `disp_info` keeps,
+    per depth, the largest data part of the depth diagonal of the normal equations over the
+    window BAs the keyframe has been through (the window retires a keyframe's edges one by one
+    while its depth stays where they put it); the trajectory filler reads it to know which
+    depths were measured. Where the reduced system does not factorise, the previous covariance
+    is kept.
 
     Args:
         upmask: (NW, h, w, 576) droid logits of the last update, or (NW, h, w, 0) (bilinear).
@@ -187,23 +192,26 @@ def refresh_maps(state: TrackerState, upmask: jax.Array, *, cfg: SlamConfig) -> 
     slots = s0 + jnp.arange(nw)
     in_win = slots < count
     disps = _slice(kf.disps, s0, nw)
+    e = state.edges
+    use = _in_window(e, s0, count)
+    problem = ba.Problem(
+        poses=_slice(kf.poses, s0, nw),
+        disps=disps,
+        intrinsics=kf.intrinsics,
+        ii=jnp.where(use, e.ii - s0, 0),
+        jj=jnp.where(use, e.jj - s0, 0),
+        target=e.target,
+        weight=e.weight,
+        eta=depth_damping(_slice(kf.damping, s0, nw)),
+        valid=use,
+        fixed=_fixed(slots, count, cfg),
+    )
+    lin = ba.linearize(problem, max_degree=MAX_DEGREE)
+    data = jnp.where(in_win[:, None, None], lin.C.reshape(disps.shape) - problem.eta, 0.0)
+    info = jnp.maximum(_slice(kf.disp_info, s0, nw), data)
     cov = _slice(kf.depth_cov, s0, nw)
     if tc.covariance:
-        e = state.edges
-        use = _in_window(e, s0, count)
-        problem = ba.Problem(
-            poses=_slice(kf.poses, s0, nw),
-            disps=disps,
-            intrinsics=kf.intrinsics,
-            ii=jnp.where(use, e.ii - s0, 0),
-            jj=jnp.where(use, e.jj - s0, 0),
-            target=e.target,
-            weight=e.weight,
-            eta=depth_damping(_slice(kf.damping, s0, nw)),
-            valid=use,
-            fixed=_fixed(slots, count, cfg),
-        )
-        c = covariance.covariance(problem, max_degree=MAX_DEGREE)
+        c = covariance.covariance(problem, max_degree=MAX_DEGREE, lin=lin)
         fresh = c.ok & in_win[:, None, None] & jnp.isfinite(c.depth_var)
         cov = jnp.where(fresh, c.depth_var, cov)
     keep = in_win[:, None, None]
@@ -215,6 +223,7 @@ def refresh_maps(state: TrackerState, upmask: jax.Array, *, cfg: SlamConfig) -> 
     kf = _replace(
         kf,
         depth_cov=_unslice(kf.depth_cov, cov, s0),
+        disp_info=_unslice(kf.disp_info, info, s0),
         disps_up=_unslice(kf.disps_up, disps_up, s0),
         depth_cov_up=_unslice(kf.depth_cov_up, cov_up, s0),
     )
@@ -231,8 +240,8 @@ def _per_slot(kf: KeyframeBuffer) -> dict[str, Any]:
 
 
 _SLOT_FIELDS = (
-    "poses", "disps", "disps_up", "depth_cov", "depth_cov_up", "damping", "images", "features",
-    "tstamp", "frame",
+    "poses", "disps", "disps_up", "depth_cov", "depth_cov_up", "damping", "disp_info", "images",
+    "features", "tstamp", "frame",
 )  # fmt: skip
 
 
@@ -247,6 +256,7 @@ def _filler(kf: KeyframeBuffer) -> dict[str, Any]:
         depth_cov=one(kf.depth_cov),
         depth_cov_up=one(kf.depth_cov_up),
         damping=jnp.full(kf.damping.shape[1:], 1e-6, kf.damping.dtype),
+        disp_info=zero(kf.disp_info),
         images=zero(kf.images),
         features=jax.tree_util.tree_map(zero, kf.features),
         tstamp=zero(kf.tstamp),

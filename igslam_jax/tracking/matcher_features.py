@@ -32,6 +32,7 @@ DESC_BLUR = 2.0  # Gaussian sigma (full-resolution px) of the descriptor image
 WINDOW_MARGIN = 16  # px outside the image where `sample_windows` is exact
 COARSEST_SIZE = 12  # smallest short side (px) of the coarsest pyramid level
 MIN_LEVELS = 4  # at least down to 1/8 (the grid's own scale)
+_NCC_EPS = 1e-30  # under an NCC's root (gray⁴): only keeps 0/0 of flat windows finite
 _DESC_FLOOR = 0.02  # contrast floor of the normalisation (flat patches correlate weakly)
 LK_RADIUS = 5  # LK window half-size r: windows of (2r+1)² px at every pyramid level
 UNIQUE_RADII = (6.0, 8.0, 10.0, 12.0, 14.0, 16.0)  # px: offsets (8 directions) of the self-test
@@ -143,9 +144,13 @@ def uniqueness(gray: jax.Array, radius: int = LK_RADIUS) -> jax.Array:
     centers = jnp.concatenate([src, (src[None] + offsets[:, None]).reshape(-1, 2)])
     windows = center(sample_windows(gray, centers, radius).reshape(-1, p * p), wts)
     tmpl, other = windows[: len(src)], windows[len(src) :].reshape(len(offsets), len(src), -1)
-    num = jnp.sum(wts * tmpl * other, -1)  # (offsets, n)
-    den = jnp.sqrt(jnp.sum(wts * tmpl**2, -1) * jnp.sum(wts * other**2, -1)) + 1e-20
-    best = jnp.max(num / den, axis=0)
+    # Contractions, not sums of broadcast products: XLA:CPU (jaxlib 0.10.2) compiled that form,
+    # inside a jitted program, to NCCs that left 25-55 % of a frame's grid pixels unique
+    # instead of 90-96 % (`tests/tracking/test_matcher.py`).
+    num = jnp.einsum("k,nk,onk->on", wts, tmpl, other, precision="highest")  # (offsets, n)
+    var_t = jnp.einsum("k,nk,nk->n", wts, tmpl, tmpl, precision="highest")
+    var_o = jnp.einsum("k,onk,onk->on", wts, other, other, precision="highest")
+    best = jnp.max(jnp.clip(num / jnp.sqrt(var_t * var_o + _NCC_EPS), -1.0, 1.0), axis=0)
     lo, hi = UNIQUE_NCC
     return jnp.clip((hi - best) / (hi - lo), 0.0, 1.0).reshape(h, w)
 

@@ -4,7 +4,7 @@ Fixed capacities with masks, so that keyframe insertion and removal change no sh
 tracking step compiles once: KF_MAX keyframe slots, E_MAX edges (`graph.EdgeBuffer`).
 Keyframes occupy slots 0..count-1 in temporal order (removing the second-newest keyframe moves
 the newest one down one slot, as DROID's `rm_keyframe`). Free slots hold finite filler:
-identity pose, disparity 1, covariance 1, zero images and features.
+identity pose, disparity 1, covariance 1, zero depth information, images and features.
 """
 
 from __future__ import annotations
@@ -31,6 +31,10 @@ class KeyframeBuffer:
         depth_cov: (KF_MAX, h, w) depth variance σ²_z (1 until first computed).
         depth_cov_up: (KF_MAX, H, W) upsampled depth variance.
         damping: (KF_MAX, h, w) last η of each keyframe (DROID's `damping`, 1e-6 initially).
+        disp_info: (KF_MAX, h, w) what the keyframe's edges have said about each inverse depth
+            with the poses held: the largest data part Σ_e 0.001·w_e·‖∂x_e/∂d‖² of its depth
+            diagonal in the window BAs so far (0 until the keyframe's first frontend step, and
+            wherever no edge matched: such a depth is a guess).
         images: (KF_MAX, H, W, 3) uint8 RGB.
         features: `operator.FrameFeatures` with a leading KF_MAX axis.
         tstamp: (KF_MAX,) float32 seconds since the first frame.
@@ -46,6 +50,7 @@ class KeyframeBuffer:
     depth_cov: jax.Array
     depth_cov_up: jax.Array
     damping: jax.Array
+    disp_info: jax.Array
     images: jax.Array
     features: Any
     tstamp: jax.Array
@@ -114,6 +119,7 @@ def init_keyframes(
         depth_cov=jnp.ones((kf_max, h, w), jnp.float32),
         depth_cov_up=jnp.ones((kf_max, height, width), jnp.float32),
         damping=jnp.full((kf_max, h, w), 1e-6, jnp.float32),
+        disp_info=jnp.zeros((kf_max, h, w), jnp.float32),
         images=jnp.zeros((kf_max, height, width, 3), jnp.uint8),
         features=jax.tree_util.tree_map(lambda x: jnp.zeros((kf_max, *x.shape), x.dtype), features),
         tstamp=jnp.zeros((kf_max,), jnp.float32),

@@ -59,13 +59,17 @@ def test_extrapolate_is_constant_velocity_at_most_one_interval_ahead():
     onp.testing.assert_allclose(lie.as_matrix(first), lie.as_matrix(path(2.0)), atol=1e-6)
 
 
-def test_fill_frame_refines_interpolated_pose():
+MEASURED = 1e3  # `disp_info` of a depth that the keyframe's edges measured well
+
+
+def _two_keyframes(a: int, b: int, t: int):
+    """Keyframes a and b of the synthetic scene at their ground-truth poses and depths (every
+    depth measured), and the features of frame t."""
     cfg = load_config(
         None,
         ["data.synthetic.trajectory=", "data.synthetic.num_frames=40", "data.synthetic.fps=10"],
     )
     ds = SyntheticDataset(cfg)
-    a, b, t = 0, 12, 4
     gt = lie.pose_from_c2w_matrix(jnp.asarray(ds.gt_poses, jnp.float32))
     H, W = cfg.camera.H_out, cfg.camera.W_out
     kind = cfg.tracking.update_operator
@@ -78,15 +82,56 @@ def test_fill_frame_refines_interpolated_pose():
         kf,
         poses=kf.poses.at[0].set(gt[a]).at[1].set(gt[b]),
         disps=kf.disps.at[0].set(1.0 / depth[0]).at[1].set(1.0 / depth[1]),
+        disp_info=kf.disp_info.at[:2].set(MEASURED),
     )
+    return cfg, ds, kf, feats[2], gt
+
+
+def _centre_error(pose, want) -> float:
+    return float(jnp.linalg.norm(lie.inverse(pose)[4:] - lie.inverse(want)[4:]))
+
+
+def test_depth_marginal_weight_is_the_flow_variance_plus_the_depth_variance():
+    w = jnp.asarray([[0.0, 0.5], [1.0, 1.0]]).reshape(2, 1, 1, 2)
+    jz = jnp.asarray([[3.0, 4.0], [1.0, 0.0]]).reshape(2, 1, 1, 2)  # ‖∂x/∂d‖² = 25 and 1
+    info = jnp.asarray([2.0, 0.0]).reshape(2, 1, 1)
+    got = filler.depth_marginal_weight(w, jz, info)
+    # variance 1/(0.001·w) + 25/2 per coordinate; a depth with no information gives nothing
+    want = [[0.0, 1.0 / (1.0 / (0.001 * 0.5) + 12.5) / 0.001], [0.0, 0.0]]
+    onp.testing.assert_allclose(onp.asarray(got).reshape(2, 2), want, rtol=1e-5, atol=1e-8)
+    same = filler.depth_marginal_weight(w, jz, jnp.full((2, 1, 1), 1e12))
+    onp.testing.assert_allclose(same, w, rtol=1e-6)
+
+
+def test_unmeasured_depths_do_not_pull_the_pose():
+    """Keyframe b's depth is doubled over the left half of the image, where its edges matched
+    nothing (`disp_info` 0): frame t past b (one keyframe, constant velocity) is fitted to the
+    right half. Counted as measured (as before the filler read `disp_info`), the wrong half
+    pulls the camera centre away from ground truth. Measured: 2.6 cm told, 7.4 cm untold (true
+    depths everywhere: 0.3 cm; the constant-velocity guess: 13 cm)."""
+    a, b, t = 0, 8, 12
+    cfg, ds, kf, feats, gt = _two_keyframes(a, b, t)
     hyper = cfg.hyper.to_hyper()
-    pose, share = filler.fill_frame(kf, feats[2], jnp.asarray(t), None, hyper, cfg=cfg)
+    left = jnp.arange(kf.disps.shape[2]) < kf.disps.shape[2] // 2
+    wrong = jnp.where(left, 2.0, 1.0) * kf.disps[1]
+    bad = frontend._replace(kf, disps=kf.disps.at[1].set(wrong))
+    told = frontend._replace(bad, disp_info=bad.disp_info.at[1].set(jnp.where(left, 0.0, MEASURED)))
+    errs = {}
+    for name, buf in (("told", told), ("untold", bad)):
+        pose, _ = filler.fill_frame(buf, feats, jnp.asarray(t), None, hyper, cfg=cfg)
+        errs[name] = _centre_error(pose, gt[t])
+    assert errs["told"] < 0.04 and errs["untold"] > 2 * errs["told"], errs
+
+
+def test_fill_frame_refines_interpolated_pose():
+    a, b, t = 0, 12, 4
+    cfg, ds, kf, feats_t, gt = _two_keyframes(a, b, t)
+    kind = cfg.tracking.update_operator
+    hyper = cfg.hyper.to_hyper()
+    pose, share = filler.fill_frame(kf, feats_t, jnp.asarray(t), None, hyper, cfg=cfg)
     init = lie.interpolate(gt[a], gt[b], (t - a) / (b - a + 1e-3))
 
-    def centre_error(p):
-        return float(jnp.linalg.norm(lie.inverse(p)[4:] - lie.inverse(gt[t])[4:]))
-
-    err, err0 = centre_error(pose), centre_error(init)
+    err, err0 = _centre_error(pose, gt[t]), _centre_error(init, gt[t])
     # Measured: 9.1 cm interpolation error -> 4.4 cm. BA on ground-truth targets from the same
     # start reaches 1e-6 m, so the remainder is the matcher's outliers (p90 0.27 grid px).
     assert err < 0.6 * err0 and err < 0.06, (err, err0)

@@ -18,7 +18,7 @@ from igslam_jax.tracking.matcher import (
     smallest_eigenvalue,
     texture_weight,
 )
-from igslam_jax.tracking.matcher_features import sample_windows
+from igslam_jax.tracking.matcher_features import sample_windows, uniqueness
 
 GRID = 8
 
@@ -173,6 +173,19 @@ def test_repeated_texture_gets_no_weight_where_a_wrong_copy_matches():
     assert wx[tiled].max() < 0.05
     assert wx[unique].mean() > 0.3
     assert onp.median(err[unique]) < 0.25
+
+
+def test_uniqueness_is_the_same_inside_jit():
+    """The uniqueness of every grid pixel of a 320×240 frame of the synthetic room is the same
+    compiled as run op by op, and keeps most of the textured frame. Written as a fused sum of
+    broadcast products, XLA:CPU (jaxlib 0.10.2) compiled it to NCCs up to 1e15 under jit: 50 %
+    of this frame counted as unique, 98 % eagerly."""
+    cfg = load_config(None, ["camera.W_out=320", "camera.H_out=240", "data.synthetic.num_frames=2"])
+    gray = jnp.asarray(SyntheticDataset(cfg)[0].image @ onp.asarray([0.299, 0.587, 0.114]))
+    eager = onp.asarray(uniqueness(gray.astype(jnp.float32)))
+    compiled = onp.asarray(jax.jit(uniqueness)(gray.astype(jnp.float32)))
+    onp.testing.assert_allclose(compiled, eager, atol=1e-4)
+    assert (compiled > 0.5).mean() > 0.8
 
 
 def test_out_of_view_start_gets_zero_weight(frames):
